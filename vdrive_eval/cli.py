@@ -1,0 +1,59 @@
+"""The ``vdrive-eval`` command line: one click group, each command a thin wrapper.
+
+Commands live in ``vdrive_eval/commands/<name>.py`` and are imported only when used, so that
+``vdrive-eval --help`` stays fast and the metric commands never import torch. A command turns
+library :class:`~vdrive_eval.errors.InputError` into ``Error: ...`` and exit status 2 through
+:class:`VdriveGroup`.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+import click
+
+from vdrive_eval import __version__
+from vdrive_eval.errors import InputError
+
+#: command name -> "module:function"; add one line per command.
+COMMANDS: dict[str, str] = {
+    "openloop": "vdrive_eval.commands.openloop:openloop",
+    "gt": "vdrive_eval.commands.gt:gt",
+    "synth": "vdrive_eval.commands.synth:synth",
+    "protocols": "vdrive_eval.commands.protocols:protocols",
+}
+
+
+class VdriveGroup(click.Group):
+    """A click group that loads commands lazily and maps InputError to exit status 2."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        target = COMMANDS.get(name)
+        if target is None:
+            return None
+        module_name, attr = target.split(":")
+        return getattr(importlib.import_module(module_name), attr)
+
+    def invoke(self, ctx: click.Context):
+        try:
+            return super().invoke(ctx)
+        except InputError as exc:
+            click.echo(f"Error: {exc}", err=True)
+            sys.exit(2)
+
+
+@click.group(cls=VdriveGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="vdrive-eval")
+def main() -> None:
+    """Evaluate driving planners the way papers report them.
+
+    Every number names the metric convention (protocol) that produced it; see METRICS.md.
+
+    \b
+    Example:
+      vdrive-eval openloop predictions/constant_velocity.json
+    """

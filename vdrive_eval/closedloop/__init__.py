@@ -1,0 +1,1 @@
+"""Bench2Drive closed-loop results: loading leaderboard checkpoints and computing the paper's metrics."""

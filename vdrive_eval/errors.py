@@ -1,0 +1,33 @@
+"""Errors raised for bad user input.
+
+Library code raises :class:`InputError` (never ``assert``) with a message that names the file, the
+record and the field; the CLI turns it into ``Error: ...`` on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+
+class InputError(Exception):
+    """A user-supplied file or argument cannot be used.
+
+    Build the message with :func:`where` so that every error reads the same way:
+    ``preds.json: prediction 'abc': field 'trajectory': has shape (5, 2), expected (6, 2)``.
+    """
+
+
+def where(file: object = None, record: object = None, field: object = None) -> str:
+    """Return the ``file: record: field`` prefix of an error message (parts that are None are left out)."""
+    parts = []
+    if file is not None:
+        parts.append(str(file))
+    if record is not None:
+        parts.append(str(record))
+    if field is not None:
+        parts.append(f"field '{field}'")
+    return ": ".join(parts)
+
+
+def input_error(message: str, file: object = None, record: object = None, field: object = None) -> InputError:
+    """Build an :class:`InputError` whose message starts with the location of the problem."""
+    prefix = where(file, record, field)
+    return InputError(f"{prefix}: {message}" if prefix else message)

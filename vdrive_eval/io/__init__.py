@@ -1,0 +1,1 @@
+"""Readers and writers: JSON files, predictions, ground truth, nuScenes tables, foreign formats."""

@@ -1,0 +1,1 @@
+"""The VDRive model (torch); imported only by the model commands."""

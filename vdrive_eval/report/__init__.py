@@ -1,0 +1,1 @@
+"""Tables, published results with citations, comparisons and plots."""

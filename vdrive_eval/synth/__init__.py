@@ -1,0 +1,1 @@
+"""Deterministic nuScenes-format synthetic scenes for tests and the embedded default data."""
