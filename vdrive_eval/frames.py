@@ -1,0 +1,68 @@
+"""Rigid 2-D transforms between the ``lidar_top`` and ``ego`` frames of one sample.
+
+A sample's ``lidar_to_ego`` is ``{"x", "y", "yaw"}``: the LIDAR_TOP origin in the ego frame and the
+rotation from lidar axes to ego axes (about -pi/2 for nuScenes, so lidar +y is ego +x). A point maps
+as ``p_ego = R(yaw) @ p_lidar + (x, y)`` and a heading as ``yaw_ego = yaw_lidar + yaw``.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+
+from vdrive_eval.types import Frame
+
+
+def _params(lidar_to_ego: Mapping[str, float]) -> tuple[float, float, float]:
+    return float(lidar_to_ego["x"]), float(lidar_to_ego["y"]), float(lidar_to_ego["yaw"])
+
+
+def transform_points(xy: np.ndarray, tx: float, ty: float, yaw: float) -> np.ndarray:
+    """Apply ``p -> R(yaw) p + t`` to ``xy`` [..., 2]; returns a new array."""
+    xy = np.asarray(xy, dtype=np.float64)
+    c, s = np.cos(yaw), np.sin(yaw)
+    out = np.empty_like(xy)
+    out[..., 0] = c * xy[..., 0] - s * xy[..., 1] + tx
+    out[..., 1] = s * xy[..., 0] + c * xy[..., 1] + ty
+    return out
+
+
+def inverse(tx: float, ty: float, yaw: float) -> tuple[float, float, float]:
+    """Parameters of the inverse transform of ``(tx, ty, yaw)``."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return float(-(c * tx + s * ty)), float(s * tx - c * ty), float(-yaw)
+
+
+def convert_points(xy: np.ndarray, src: Frame | str, dst: Frame | str,
+                   lidar_to_ego: Mapping[str, float]) -> np.ndarray:
+    """Convert positions [..., 2] of one sample from frame ``src`` to frame ``dst``."""
+    src, dst = Frame(src), Frame(dst)
+    if src == dst:
+        return np.array(xy, dtype=np.float64, copy=True)
+    params = _params(lidar_to_ego)
+    if src == Frame.EGO:
+        params = inverse(*params)
+    return transform_points(xy, *params)
+
+
+def convert_headings(yaw: np.ndarray, src: Frame | str, dst: Frame | str,
+                     lidar_to_ego: Mapping[str, float]) -> np.ndarray:
+    """Convert headings [...] (rad) of one sample from frame ``src`` to frame ``dst``."""
+    src, dst = Frame(src), Frame(dst)
+    yaw = np.array(yaw, dtype=np.float64, copy=True)
+    if src == dst:
+        return yaw
+    delta = _params(lidar_to_ego)[2]
+    return yaw + delta if src == Frame.LIDAR_TOP else yaw - delta
+
+
+def forward_heading(frame: Frame | str) -> float:
+    """Heading of 'straight ahead' in ``frame``: 0 in ``ego``, pi/2 in ``lidar_top``."""
+    return 0.0 if Frame(frame) == Frame.EGO else float(np.pi / 2)
+
+
+def lateral_left(xy: np.ndarray, frame: Frame | str) -> np.ndarray:
+    """Leftward lateral coordinate of positions [..., 2]: ``y`` in ``ego``, ``-x`` in ``lidar_top``."""
+    xy = np.asarray(xy, dtype=np.float64)
+    return xy[..., 1] if Frame(frame) == Frame.EGO else -xy[..., 0]
