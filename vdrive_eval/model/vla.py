@@ -1,0 +1,205 @@
+"""Vision-language-action model (VLA): interface, token layout, and a compact built-in transformer.
+
+Notation: B batch, C x H x W image, N code cells of the scene tokenizer (CVQ-VAE), K codebook size,
+T future waypoints (6 at 2 Hz), L output tokens, V vocabulary size.
+
+Interface (the paper's VLA equation)::
+
+    (z_seg^t, u^t, n^t, c^t) = VLA(I^{t-1}, u^{t-1}, n^{t-1})
+
+:class:`VLA` is a Protocol with ``predict(image [B,C,H,W] float in [0,1], prev_action [B,3],
+prev_command [B,3] one-hot) -> VLAOutput`` so that a large vision-language model (the paper's
+InternVL3-8B with the codes added to its tokenizer) can plug in. A VLA that is to be fine-tuned by
+DPO also offers ``log_likelihood(image, prev_action, prev_command, tokens) -> [B]``.
+
+Output tokens (:class:`TokenLayout`), one vocabulary of V ids split into ranges, L = N + 3 + 1 + 2T
+slots in this order: N future scene codes (ids ``[0, K)``, the codebook added to the vocabulary),
+steer / throttle / brake bins, the command (left, right, straight as in
+:class:`vdrive_eval.types.Command`), then ``x_1, y_1, ..., x_T, y_T`` waypoint bins (ego frame, m).
+Bins are uniform with centres at both range ends; values outside a range clip to its end bin.
+
+The built-in :class:`CompactVLA` is a bidirectional transformer over image patch tokens, one token
+for the previous action, one for the previous command, and L learned query tokens; slot ``l``'s
+logits are restricted to its own id range. Its likelihood is the sum of the L token log-probs
+(tokens are decoded in parallel, so they are conditionally independent given the input; a large
+autoregressive VLA would sum the same per-token terms). ``predict`` decodes codes and the command by
+argmax and continuous values (actions, waypoints) by the expectation over their bin centres,
+which is finer than the bin width.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+#: command index order, the same as vdrive_eval.types.COMMANDS
+COMMAND_NAMES = ("left", "right", "straight")
+
+
+@dataclass
+class VLAOutput:
+    """One VLA prediction per sample.
+
+    ``codes`` [B, N] long, ``action`` [B, 3] (steer [-1,1], throttle, brake [0,1]),
+    ``command`` [B] long (index into :data:`COMMAND_NAMES`), ``trajectory`` [B, T, 2] ego metres.
+    """
+
+    codes: torch.Tensor
+    action: torch.Tensor
+    command: torch.Tensor
+    trajectory: torch.Tensor
+
+    @property
+    def command_onehot(self) -> torch.Tensor:
+        return F.one_hot(self.command, 3).float()
+
+
+@runtime_checkable
+class VLA(Protocol):
+    """Anything that maps the current observation to the next state, actions, command and trajectory."""
+
+    def predict(self, image: torch.Tensor, prev_action: torch.Tensor, prev_command: torch.Tensor) -> VLAOutput:
+        ...
+
+
+@dataclass(frozen=True)
+class TokenLayout:
+    """Where each output lives in the token sequence and the vocabulary (see the module docstring)."""
+
+    n_codes: int
+    codebook_size: int
+    horizon: int = 6
+    action_bins: int = 21
+    waypoint_bins: int = 161
+    x_range_m: tuple[float, float] = (-2.0, 38.0)
+    y_range_m: tuple[float, float] = (-10.0, 10.0)
+
+    @property
+    def length(self) -> int:
+        return self.n_codes + 4 + 2 * self.horizon
+
+    def slots(self) -> list[tuple[int, int]]:
+        """``(first id, size)`` of every slot's vocabulary range, length L."""
+        k, a, w = self.codebook_size, self.action_bins, self.waypoint_bins
+        out = [(0, k)] * self.n_codes
+        out += [(k, a), (k + a, a), (k + 2 * a, a), (k + 3 * a, 3)]
+        x0, y0 = k + 3 * a + 3, k + 3 * a + 3 + w
+        for _ in range(self.horizon):
+            out += [(x0, w), (y0, w)]
+        return out
+
+    @property
+    def vocab_size(self) -> int:
+        return self.codebook_size + 3 * self.action_bins + 3 + 2 * self.waypoint_bins
+
+    def value_ranges(self) -> list[tuple[float, float]]:
+        """(low, high) of the continuous slots, in slot order after the command."""
+        return [(-1.0, 1.0), (0.0, 1.0), (0.0, 1.0)] + [self.x_range_m, self.y_range_m] * self.horizon
+
+    def encode(self, codes: torch.Tensor, action: torch.Tensor, command: torch.Tensor,
+               trajectory: torch.Tensor) -> torch.Tensor:
+        """Token ids [B, L] from codes [B, N], action [B, 3], command [B] and trajectory [B, T, 2]."""
+        b = codes.shape[0]
+        if codes.shape[1] != self.n_codes or trajectory.shape[1:] != (self.horizon, 2):
+            raise ValueError(f"codes {tuple(codes.shape)} / trajectory {tuple(trajectory.shape)} do not fit "
+                             f"the layout (N={self.n_codes}, T={self.horizon})")
+        slots = self.slots()
+        values = torch.cat([action, trajectory.reshape(b, -1)], dim=1)
+        bins = []
+        for j, (lo, hi) in enumerate(self.value_ranges()):
+            n = self.action_bins if j < 3 else self.waypoint_bins
+            idx = torch.round((values[:, j] - lo) / (hi - lo) * (n - 1)).clamp(0, n - 1).long()
+            bins.append(idx)
+        cont = torch.stack(bins, dim=1)
+        offsets = torch.tensor([s[0] for s in slots], device=codes.device)
+        local = torch.cat([codes.long(), cont[:, :3], command.long()[:, None], cont[:, 3:]], dim=1)
+        return local + offsets
+
+    def allowed_mask(self, device=None) -> torch.Tensor:
+        """[L, V] bool: which ids each slot may emit."""
+        mask = torch.zeros(self.length, self.vocab_size, dtype=torch.bool, device=device)
+        for i, (start, size) in enumerate(self.slots()):
+            mask[i, start:start + size] = True
+        return mask
+
+    def decode(self, logits: torch.Tensor) -> VLAOutput:
+        """Outputs from masked logits [B, L, V]: argmax for codes / command, expectation for values."""
+        b = logits.shape[0]
+        slots = self.slots()
+        n = self.n_codes
+        codes = logits[:, :n, :self.codebook_size].argmax(-1)
+        cstart = slots[n + 3][0]
+        command = logits[:, n + 3, cstart:cstart + 3].argmax(-1)
+        values = []
+        cont_slots = list(range(n, n + 3)) + list(range(n + 4, self.length))
+        for j, (slot, (lo, hi)) in enumerate(zip(cont_slots, self.value_ranges())):
+            start, size = slots[slot]
+            p = logits[:, slot, start:start + size].softmax(-1)
+            centres = torch.linspace(lo, hi, size, device=logits.device)
+            values.append(p @ centres)
+        vals = torch.stack(values, dim=1)
+        return VLAOutput(codes, vals[:, :3], command, vals[:, 3:].reshape(b, self.horizon, 2))
+
+
+class CompactVLA(nn.Module):
+    """Small transformer VLA over image patches, previous action and command (module docstring)."""
+
+    def __init__(self, layout: TokenLayout, image_shape: tuple[int, int, int], patch: int = 8,
+                 d_model: int = 64, layers: int = 2, heads: int = 4, dropout: float = 0.0):
+        super().__init__()
+        c, h, w = image_shape
+        if h % patch or w % patch:
+            raise ValueError(f"image {h}x{w} is not a multiple of the patch size {patch}")
+        self.layout = layout
+        self.image_shape = tuple(image_shape)
+        self.patchify = nn.Conv2d(c, d_model, patch, stride=patch)
+        n_patches = (h // patch) * (w // patch)
+        self.patch_pos = nn.Parameter(torch.randn(n_patches, d_model) * 0.02)
+        self.action_in = nn.Linear(3, d_model)
+        self.command_in = nn.Linear(3, d_model)
+        self.queries = nn.Parameter(torch.randn(layout.length, d_model) * 0.02)
+        layer = nn.TransformerEncoderLayer(d_model, heads, 4 * d_model, dropout, batch_first=True,
+                                           norm_first=True)
+        self.encoder = nn.TransformerEncoder(layer, layers, enable_nested_tensor=False)
+        self.norm = nn.LayerNorm(d_model)
+        self.head = nn.Linear(d_model, layout.vocab_size)
+        self.register_buffer("allowed", layout.allowed_mask(), persistent=False)
+
+    def logits(self, image: torch.Tensor, prev_action: torch.Tensor, prev_command: torch.Tensor) -> torch.Tensor:
+        """Masked logits [B, L, V] (ids outside a slot's range are -inf)."""
+        b = image.shape[0]
+        patches = self.patchify(image).flatten(2).transpose(1, 2) + self.patch_pos
+        ego = torch.stack([self.action_in(prev_action), self.command_in(prev_command.float())], dim=1)
+        x = torch.cat([patches, ego, self.queries.expand(b, -1, -1)], dim=1)
+        h = self.norm(self.encoder(x)[:, -self.layout.length:])
+        return self.head(h).masked_fill(~self.allowed, float("-inf"))
+
+    def token_log_probs(self, image, prev_action, prev_command, tokens: torch.Tensor) -> torch.Tensor:
+        """Log-probability [B, L] of each target token id in ``tokens`` [B, L]."""
+        logp = self.logits(image, prev_action, prev_command).log_softmax(-1)
+        return logp.gather(-1, tokens[..., None]).squeeze(-1)
+
+    def log_likelihood(self, image, prev_action, prev_command, tokens: torch.Tensor) -> torch.Tensor:
+        """Sequence log-likelihood [B]: sum of the token log-probs (used by DPO)."""
+        return self.token_log_probs(image, prev_action, prev_command, tokens).sum(-1)
+
+    def token_loss(self, image, prev_action, prev_command, tokens: torch.Tensor) -> torch.Tensor:
+        """Token-generation pre-training loss: mean cross-entropy over slots and samples."""
+        return -self.token_log_probs(image, prev_action, prev_command, tokens).mean()
+
+    @torch.no_grad()
+    def predict(self, image, prev_action, prev_command) -> VLAOutput:
+        return self.layout.decode(self.logits(image, prev_action, prev_command))
+
+
+def frozen_copy(model: nn.Module) -> nn.Module:
+    """A frozen reference copy (eval mode, no gradients) for DPO."""
+    import copy
+
+    ref = copy.deepcopy(model).eval()
+    ref.requires_grad_(False)
+    return ref
