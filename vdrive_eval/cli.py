@@ -22,6 +22,7 @@ COMMANDS: dict[str, str] = {
     "gt": "vdrive_eval.commands.gt:gt",
     "synth": "vdrive_eval.commands.synth:synth",
     "protocols": "vdrive_eval.commands.protocols:protocols",
+    "closedloop": "vdrive_eval.commands.closedloop:closedloop",
 }
 
 

@@ -1,0 +1,234 @@
+"""One CARLA-leaderboard route record, validated on construction.
+
+A leaderboard checkpoint file (``statistics_manager.py`` of the CARLA leaderboard as used by
+Bench2Drive) holds ``_checkpoint.records``: one dict per evaluated route. :func:`parse_record`
+turns such a dict into a frozen :class:`RouteRecord`, raising :class:`~vdrive_eval.errors.InputError`
+that names the file, the route id and the field for anything that cannot be used.
+
+Units: ``score_route`` and ``score_composed`` are percentages (0..100), ``score_penalty`` is a
+factor (0..1], ``route_length_m`` is metres.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any, Mapping
+
+from vdrive_eval.errors import input_error
+
+#: The infraction key whose messages are per-checkpoint speed reports, not infractions.
+MIN_SPEED_KEY = "min_speed_infractions"
+#: The key holding "went outside its route lanes" messages (one per route at most).
+OUTSIDE_LANES_KEY = "outside_route_lanes"
+
+#: The twelve infraction lists the leaderboard writes, in its order.
+INFRACTION_KINDS: tuple[str, ...] = (
+    "collisions_layout",
+    "collisions_pedestrian",
+    "collisions_vehicle",
+    "red_light",
+    "stop_infraction",
+    OUTSIDE_LANES_KEY,
+    MIN_SPEED_KEY,
+    "yield_emergency_vehicle_infractions",
+    "scenario_timeouts",
+    "route_dev",
+    "vehicle_blocked",
+    "route_timeout",
+)
+
+#: Statuses of a route whose target was reached.
+TARGET_REACHED_STATUSES = frozenset({"Completed", "Perfect"})
+
+_ROUTE_ID = re.compile(r"^RouteScenario_(\d+)_rep(\d+)$")
+# The number the Bench2Drive efficiency script extracts (same pattern as its re.search).
+_PCT = re.compile(r"\b\d+\.?\d*%")
+_OFF_LANE_M = re.compile(r"for about (\d+(?:\.\d*)?) meters")
+
+
+@dataclass(frozen=True)
+class RouteRecord:
+    """One evaluated route.
+
+    ``route_id`` is the leaderboard's ``RouteScenario_<xml id>_rep<k>``; ``xml_id`` is the
+    ``<xml id>`` part as a string (the ``id`` attribute of the route in the route XML).
+    ``infractions`` maps each kind to its tuple of messages; ``min_speed_pct`` holds the numbers of
+    the min-speed messages (ego speed / surrounding traffic speed x 100, one per route checkpoint)
+    and ``off_lane_m`` the metres driven outside the route lanes. ``source`` is the file it came from.
+    """
+
+    route_id: str
+    xml_id: str
+    repetition: int
+    status: str
+    score_route: float
+    score_penalty: float
+    score_composed: float
+    route_length_m: float
+    infractions: Mapping[str, tuple[str, ...]]
+    min_speed_pct: tuple[float, ...] = ()
+    off_lane_m: float = 0.0
+    scenario_name: str | None = None
+    town_name: str | None = None
+    save_name: str | None = None
+    source: str = ""
+
+    @property
+    def target_reached(self) -> bool:
+        return self.status in TARGET_REACHED_STATUSES
+
+    @property
+    def scenario_type_from_name(self) -> str | None:
+        """The scenario type recovered from ``scenario_name`` (``"ParkingCutIn_1"`` -> ``"ParkingCutIn"``)."""
+        if not self.scenario_name:
+            return None
+        return self.scenario_name.rsplit("_", 1)[0] if "_" in self.scenario_name else self.scenario_name
+
+    def messages(self, kind: str) -> tuple[str, ...]:
+        return self.infractions.get(kind, ())
+
+
+def split_route_id(route_id: object, file: object = None) -> tuple[str, int]:
+    """Return (xml id, repetition) of ``RouteScenario_<id>_rep<k>``; InputError otherwise."""
+    if not isinstance(route_id, str):
+        raise input_error(f"route_id {route_id!r} is not a string", file, field="route_id")
+    m = _ROUTE_ID.match(route_id)
+    if m is None:
+        raise input_error(
+            f"route_id {route_id!r} does not look like 'RouteScenario_<id>_rep<k>'", file, field="route_id"
+        )
+    return m.group(1), int(m.group(2))
+
+
+def _number(value: Any, file: object, route: str, field: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise input_error(f"expected a finite number, got {value!r}", file, f"route {route}", field)
+    return float(value)
+
+
+def _optional_str(raw: Mapping[str, Any], key: str, file: object, route: str) -> str | None:
+    value = raw.get(key)
+    if value is None:
+        return None
+    if not isinstance(value, str):
+        raise input_error(f"expected a string, got {value!r}", file, f"route {route}", key)
+    return value
+
+
+def parse_record(raw: Any, file: object = None, position: int | None = None) -> RouteRecord:
+    """Validate one ``_checkpoint.records`` entry and return it as a :class:`RouteRecord`.
+
+    Required: ``route_id``, ``status`` (str), ``scores`` with ``score_route``, ``score_penalty``,
+    ``score_composed`` (finite numbers, composed >= 0), ``infractions`` (dict of lists of strings)
+    and ``meta.route_length`` (metres, >= 0). Infraction kinds the record lacks count as empty.
+    """
+    where_rec = f"record {position}" if position is not None else "record"
+    if not isinstance(raw, dict):
+        raise input_error(f"expected an object, got {type(raw).__name__}", file, where_rec)
+    if "route_id" not in raw:
+        raise input_error("missing 'route_id'", file, where_rec)
+    route_id = raw["route_id"]
+    xml_id, repetition = split_route_id(route_id, file)
+    route = route_id
+
+    status = raw.get("status")
+    if status is None:
+        raise input_error("missing 'status'", file, f"route {route}")
+    if not isinstance(status, str):
+        raise input_error(f"expected a string, got {status!r}", file, f"route {route}", "status")
+
+    scores = raw.get("scores")
+    if scores is None:
+        raise input_error("missing 'scores'", file, f"route {route}")
+    if not isinstance(scores, dict):
+        raise input_error(f"expected an object, got {scores!r}", file, f"route {route}", "scores")
+    values = {}
+    for key in ("score_route", "score_penalty", "score_composed"):
+        if key not in scores:
+            raise input_error(f"missing 'scores.{key}'", file, f"route {route}")
+        values[key] = _number(scores[key], file, route, f"scores.{key}")
+    if values["score_composed"] < 0:
+        raise input_error(f"is negative ({values['score_composed']})", file, f"route {route}", "scores.score_composed")
+    if not 0 <= values["score_route"] <= 100 + 1e-6:
+        raise input_error(
+            f"route completion {values['score_route']} is outside 0..100", file, f"route {route}", "scores.score_route"
+        )
+
+    infractions_raw = raw.get("infractions")
+    if infractions_raw is None:
+        raise input_error("missing 'infractions'", file, f"route {route}")
+    if not isinstance(infractions_raw, dict):
+        raise input_error(f"expected an object, got {infractions_raw!r}", file, f"route {route}", "infractions")
+    infractions: dict[str, tuple[str, ...]] = {kind: () for kind in INFRACTION_KINDS}
+    for kind, messages in infractions_raw.items():
+        field = f"infractions.{kind}"
+        if not isinstance(messages, list) or not all(isinstance(m, str) for m in messages):
+            raise input_error("expected a list of message strings", file, f"route {route}", field)
+        infractions[kind] = tuple(messages)
+
+    meta = raw.get("meta")
+    if not isinstance(meta, dict) or "route_length" not in meta:
+        raise input_error("missing 'meta.route_length'", file, f"route {route}")
+    route_length = _number(meta["route_length"], file, route, "meta.route_length")
+    if route_length < 0:
+        raise input_error(f"is negative ({route_length})", file, f"route {route}", "meta.route_length")
+
+    return RouteRecord(
+        route_id=route_id,
+        xml_id=xml_id,
+        repetition=repetition,
+        status=status,
+        score_route=values["score_route"],
+        score_penalty=values["score_penalty"],
+        score_composed=values["score_composed"],
+        route_length_m=route_length,
+        infractions=MappingProxyType(infractions),
+        min_speed_pct=parse_min_speed_messages(infractions[MIN_SPEED_KEY], file, route),
+        off_lane_m=parse_off_lane_messages(infractions[OUTSIDE_LANES_KEY], file, route),
+        scenario_name=_optional_str(raw, "scenario_name", file, route),
+        town_name=_optional_str(raw, "town_name", file, route),
+        save_name=_optional_str(raw, "save_name", file, route),
+        source=str(file) if file is not None else "",
+    )
+
+
+def parse_min_speed_messages(messages: tuple[str, ...], file: object = None, route: object = None) -> tuple[float, ...]:
+    """The percentages in min-speed messages, in order (InputError naming file and route if one has none).
+
+    ``"Average speed is 179.64% of the surrounding traffic's one"`` -> 179.64. The number is found
+    with the pattern of Bench2Drive's efficiency script (``\\b\\d+\\.?\\d*%``).
+    """
+    out = []
+    for i, message in enumerate(messages):
+        m = _PCT.search(message)
+        if m is None:
+            raise input_error(
+                f"unparseable min-speed message {message!r} (expected 'Average speed is <number>% ...')",
+                file,
+                f"route {route}" if route is not None else None,
+                f"infractions.{MIN_SPEED_KEY}[{i}]",
+            )
+        out.append(float(m.group().rstrip("%")))
+    return tuple(out)
+
+
+def parse_off_lane_messages(messages: tuple[str, ...], file: object = None, route: object = None) -> float:
+    """Metres driven outside the route lanes, summed over ``outside_route_lanes`` messages (0 if none).
+
+    ``"Agent went outside its route lanes for about 4.0 meters (6.12% of the completed route)"`` -> 4.0.
+    """
+    total = 0.0
+    for i, message in enumerate(messages):
+        m = _OFF_LANE_M.search(message)
+        if m is None:
+            raise input_error(
+                f"unparseable message {message!r} (expected '... for about <number> meters ...')",
+                file,
+                f"route {route}" if route is not None else None,
+                f"infractions.{OUTSIDE_LANES_KEY}[{i}]",
+            )
+        total += float(m.group(1))
+    return total

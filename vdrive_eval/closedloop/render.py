@@ -1,0 +1,151 @@
+"""Text renderings of a closed-loop result dict (table, JSON, CSV, Markdown) and of the per-route table.
+
+No maths here: every value comes from :func:`~vdrive_eval.closedloop.evaluate.evaluate_closedloop`.
+Unavailable values print as ``n/a`` (table, Markdown) or an empty cell (CSV), never as 0.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from typing import Sequence
+
+OUTPUT_FORMATS = ("table", "json", "csv", "markdown")
+
+#: (label, path in the result dict); the paper's Table 2 then Table 3 columns.
+SUMMARY_COLUMNS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("Driving Score", ("driving_score",)),
+    ("Success Rate (%)", ("success_rate_pct",)),
+    ("Efficiency", ("efficiency",)),
+    ("Comfortness", ("comfortness",)),
+    ("Merging (%)", ("abilities", "merging_pct")),
+    ("Overtaking (%)", ("abilities", "overtaking_pct")),
+    ("Emergency Brake (%)", ("abilities", "emergency_brake_pct")),
+    ("Give Way (%)", ("abilities", "give_way_pct")),
+    ("Traffic Sign (%)", ("abilities", "traffic_sign_pct")),
+    ("Mean ability (%)", ("abilities", "mean_pct")),
+    ("Traffic Sign, strict test only (%)", ("abilities", "traffic_sign_strict_pct")),
+)
+
+CSV_KEYS = (
+    "method", "ability_mode", "n_routes", "n_records", "n_missing_routes", "n_duplicates", "n_bad_records_skipped",
+    "driving_score", "success_rate_pct", "efficiency", "comfortness",
+    "merging_pct", "overtaking_pct", "emergency_brake_pct", "give_way_pct", "traffic_sign_pct", "mean_pct",
+    "traffic_sign_strict_pct", "n_warnings",
+)
+
+
+def _get(result: dict, path: Sequence[str]):
+    value = result
+    for key in path:
+        value = value[key]
+    return value
+
+
+def _fmt(value, digits: int = 2) -> str:
+    if value is None:
+        return "n/a"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def _notes(result: dict) -> list[str]:
+    return [f"{key}: unavailable: {reason}" for key, reason in result["unavailable"].items()]
+
+
+def render_json(result: dict) -> str:
+    return json.dumps(result, indent=1, allow_nan=False) + "\n"
+
+
+def render_table(result: dict) -> str:
+    """A plain-text two-column summary, values to 2 decimals, then counts and notes."""
+    lines = [
+        f"Bench2Drive closed-loop: {result['method']} (ability mode {result['ability_mode']})",
+        f"records {result['n_records']} of {result['n_routes']} routes ({result['n_routes_source']}), "
+        f"missing {result['n_missing_routes']}, duplicates {result['n_duplicates']}, "
+        f"bad records skipped {result['n_bad_records_skipped']}, warnings {result['n_warnings']}",
+        "",
+    ]
+    width = max(len(label) for label, _ in SUMMARY_COLUMNS)
+    for label, path in SUMMARY_COLUMNS:
+        lines.append(f"{label:<{width}}  {_fmt(_get(result, path)):>8}")
+    infra = result["infractions"]
+    lines += ["", f"Infractions (km driven {infra['km_driven']:.3f})", f"{'kind':<36} {'count':>6} {'per km':>8} {'routes':>6}"]
+    for kind, v in infra["kinds"].items():
+        lines.append(f"{kind:<36} {v['count']:>6} {_fmt(v['per_km'], 3):>8} {v['n_routes']:>6}")
+    notes = _notes(result)
+    if notes:
+        lines += ["", "Notes:"] + [f"- {n}" for n in notes]
+    return "\n".join(lines) + "\n"
+
+
+def render_csv(result: dict) -> str:
+    """One header row and one data row (full precision; empty cell = unavailable)."""
+    flat = dict(result)
+    flat.update(result["abilities"])
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(CSV_KEYS)
+    writer.writerow(["" if flat[k] is None else flat[k] for k in CSV_KEYS])
+    return buf.getvalue()
+
+
+def render_markdown(result: dict) -> str:
+    """A one-row Markdown table with the paper's columns (2 decimals) and the unavailability notes."""
+    labels = ["Method"] + [label for label, _ in SUMMARY_COLUMNS]
+    values = [result["method"]] + [_fmt(_get(result, path)) for _, path in SUMMARY_COLUMNS]
+    lines = [
+        "| " + " | ".join(labels) + " |",
+        "|" + "|".join(["---"] + ["---:"] * (len(labels) - 1)) + "|",
+        "| " + " | ".join(values) + " |",
+    ]
+    lines.append("")
+    lines.append(
+        f"{result['n_records']} records of {result['n_routes']} routes; ability mode `{result['ability_mode']}`."
+    )
+    for n in _notes(result):
+        lines.append(f"- {n}")
+    return "\n".join(lines) + "\n"
+
+
+def render(result: dict, fmt: str) -> str:
+    if fmt == "json":
+        return render_json(result)
+    if fmt == "csv":
+        return render_csv(result)
+    if fmt == "markdown":
+        return render_markdown(result)
+    if fmt == "table":
+        return render_table(result)
+    raise ValueError(f"unknown format {fmt!r}")
+
+
+def render_rows(rows: list[dict], columns: Sequence[str], fmt: str) -> str:
+    """The per-route table as ``csv``, ``json`` (list of objects) or ``markdown``."""
+    if fmt == "json":
+        return json.dumps(rows, indent=1, allow_nan=False) + "\n"
+    if fmt == "csv":
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: "" if row[k] is None else row[k] for k in columns})
+        return buf.getvalue()
+    if fmt == "markdown":
+        lines = ["| " + " | ".join(columns) + " |", "|" + "|".join("---" for _ in columns) + "|"]
+        for row in rows:
+            lines.append("| " + " | ".join(_fmt(row[k]) if row[k] is not None else "" for k in columns) + " |")
+        return "\n".join(lines) + "\n"
+    raise ValueError(f"unknown per-route format {fmt!r}")
+
+
+def per_route_format(path: str) -> str:
+    """Per-route file format from its suffix: .json, .md/.markdown, anything else CSV."""
+    lower = str(path).lower()
+    if lower.endswith(".json"):
+        return "json"
+    if lower.endswith((".md", ".markdown")):
+        return "markdown"
+    return "csv"

@@ -1,0 +1,96 @@
+"""``vdrive-eval closedloop``: Bench2Drive closed-loop metrics from leaderboard result files."""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+
+import click
+
+from vdrive_eval.closedloop.abilities import ABILITY_MODES, DEFAULT_ABILITY_MODE
+from vdrive_eval.closedloop.evaluate import PER_ROUTE_COLUMNS, load_closedloop, per_route_rows, summarize_closedloop
+from vdrive_eval.closedloop.render import OUTPUT_FORMATS, per_route_format, render, render_rows
+from vdrive_eval.io.files import write_text_atomic
+
+
+@contextlib.contextmanager
+def _progress_bar():
+    """Yield a progress(done, total, what) callback drawing a rich bar on stderr (a no-op off a terminal)."""
+    from rich.console import Console
+
+    console = Console(stderr=True)
+    if not console.is_terminal:
+        yield None
+        return
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=console, transient=True) as bar:
+        tasks: dict[int, int] = {}
+
+        def update(done: int, total: int, what: str) -> None:
+            if total not in tasks or bar.tasks[tasks[total]].completed >= total:
+                tasks[total] = bar.add_task("reading results", total=total)
+            bar.update(tasks[total], completed=done, description=f"reading {what[-40:]}")
+
+        yield update
+
+
+@click.command(name="closedloop")
+@click.argument("results", nargs=-1, required=True, type=click.Path(exists=True))
+@click.option("--routes", type=click.Path(exists=True, dir_okay=False),
+              help="Route XML the results were run on (e.g. bench2drive220.xml): gives the number of routes, "
+                   "names the missing ones, and gives each route's scenario type.")
+@click.option("--n-routes", type=click.IntRange(min=1),
+              help="Driving Score / Success Rate denominator when no --routes is given [default: 220].")
+@click.option("--ability-mode", type=click.Choice(ABILITY_MODES), default=DEFAULT_ABILITY_MODE, show_default=True,
+              help="Traffic Signs convention: v003 (junction test double-counted, published tables), "
+                   "v004 (junction test for failed routes only) or strict (success test only).")
+@click.option("--metric-dir", type=click.Path(exists=True, file_okay=False),
+              help="Folder of <save_name>/metric_info.json files for Comfortness (unavailable without it).")
+@click.option("--junction-thresholds", type=click.Path(exists=True, dir_okay=False),
+              help="JSON {route id: junction_completion} computed with CARLA's map; needed for Traffic Signs "
+                   "in v003/v004 mode.")
+@click.option("--skip-bad-records", is_flag=True,
+              help="Skip (and count, with a warning) a bad record instead of stopping.")
+@click.option("--method", help="Method name stored in the output [default: the results file or folder name].")
+@click.option("--format", "fmt", type=click.Choice(OUTPUT_FORMATS), default="table", show_default=True)
+@click.option("--out", type=click.Path(dir_okay=False), help="Write the output here (atomically) instead of stdout.")
+@click.option("--per-route", type=click.Path(dir_okay=False),
+              help="Also write the route-level table here (.csv, .json or .md by suffix).")
+@click.option("--quiet", "-q", is_flag=True, help="Do not print warnings to stderr (they stay in the output).")
+def closedloop(results, routes, n_routes, ability_mode, metric_dir, junction_thresholds, skip_bad_records, method,
+               fmt, out, per_route, quiet):
+    """Bench2Drive closed-loop metrics (Table 2 and 3 columns) from CARLA leaderboard results.
+
+    RESULTS are checkpoint JSON files (one per evaluation process, each with
+    _checkpoint.records), folders of them, or an already merged file. Records are
+    merged (a duplicated route id: the last one read wins, with a warning) and every
+    number is recomputed from them: Driving Score, Success Rate, Efficiency,
+    Comfortness (with --metric-dir), the five abilities and their mean, and an
+    infraction summary. Definitions: METRICS.md, "Closed-loop (Bench2Drive)".
+
+    \b
+    Examples:
+      vdrive-eval closedloop results/uniad/ --routes bench2drive220.xml
+      vdrive-eval closedloop eval_0.json eval_1.json --routes bench2drive220.xml \\
+          --format json --out reports/uniad_closedloop.json --per-route reports/uniad_routes.csv
+      vdrive-eval closedloop VAD.json --n-routes 220 --ability-mode strict --format markdown
+      vdrive-eval closedloop dev10/ --routes drivetransformer_bench2drive_dev10.xml \\
+          --junction-thresholds junction_dev10.json --metric-dir eval_dev10/
+    """
+    with _progress_bar() as progress:
+        run = load_closedloop(results, routes=routes, n_routes=n_routes, skip_bad_records=skip_bad_records,
+                              method=method, progress=progress)
+        result = summarize_closedloop(run, ability_mode=ability_mode, metric_dir=metric_dir,
+                                      junction_thresholds=junction_thresholds, progress=progress)
+    if not quiet:
+        for w in result["warnings"]:
+            click.echo(f"Warning: {w}", err=True)
+    if per_route:
+        write_text_atomic(per_route, render_rows(per_route_rows(run), PER_ROUTE_COLUMNS, per_route_format(per_route)))
+    text = render(result, fmt)
+    if out:
+        write_text_atomic(out, text)
+    else:
+        sys.stdout.write(text)
