@@ -66,3 +66,44 @@ def lateral_left(xy: np.ndarray, frame: Frame | str) -> np.ndarray:
     """Leftward lateral coordinate of positions [..., 2]: ``y`` in ``ego``, ``-x`` in ``lidar_top``."""
     xy = np.asarray(xy, dtype=np.float64)
     return xy[..., 1] if Frame(frame) == Frame.EGO else -xy[..., 0]
+
+
+def convert_trajectories(xy: np.ndarray, heading: np.ndarray, src: Frame | str, dst: Frame | str,
+                         lidar_to_ego: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Convert ego trajectories of N samples between frames, including the tracked point.
+
+    A trajectory in ``ego`` follows the rear axle (the ego_pose origin); one in ``lidar_top``
+    follows the LIDAR_TOP origin, which sits at ``(lidar_to_ego.x, lidar_to_ego.y)`` in the body
+    frame, so at step t it is ``R(heading_t) @ (x, y)`` away from the rear axle. The conversion is
+    the rigid change of axes of the current sample plus that shift along each waypoint's heading.
+
+    Args:
+        xy: [N, T, 2] positions in ``src``.
+        heading: [N, T] vehicle heading at each waypoint in ``src`` (rad).
+        lidar_to_ego: [N, 3] (x, y, yaw) of each sample.
+
+    Returns:
+        (xy [N, T, 2], heading [N, T]) in ``dst``.
+    """
+    src, dst = Frame(src), Frame(dst)
+    xy = np.array(xy, dtype=np.float64, copy=True)
+    heading = np.array(heading, dtype=np.float64, copy=True)
+    if src == dst:
+        return xy, heading
+    l2e = np.asarray(lidar_to_ego, dtype=np.float64)
+    lx, ly, lyaw = (l2e[:, i, None] for i in range(3))
+    if src == Frame.LIDAR_TOP:
+        c, s = np.cos(lyaw), np.sin(lyaw)
+        ex = c * xy[..., 0] - s * xy[..., 1] + lx
+        ey = s * xy[..., 0] + c * xy[..., 1] + ly
+        eh = heading + lyaw
+        ch, sh = np.cos(eh), np.sin(eh)
+        ex = ex - (ch * lx - sh * ly)
+        ey = ey - (sh * lx + ch * ly)
+        return np.stack([ex, ey], axis=-1), eh
+    # ego -> lidar_top: move to the lidar origin, then change axes
+    ch, sh = np.cos(heading), np.sin(heading)
+    px = xy[..., 0] + ch * lx - sh * ly - lx
+    py = xy[..., 1] + sh * lx + ch * ly - ly
+    c, s = np.cos(-lyaw), np.sin(-lyaw)
+    return np.stack([c * px - s * py, s * px + c * py], axis=-1), heading - lyaw

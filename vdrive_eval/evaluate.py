@@ -1,0 +1,211 @@
+"""Open-loop evaluation: load -> align -> per-sample, per-step values -> aggregate.
+
+:func:`step_values` turns predictions and ground truth into per-sample, per-step arrays under a
+:class:`~vdrive_eval.config.Protocol`; :func:`summarize` reduces any subset of samples to the
+reported numbers; :func:`evaluate` returns both the summary (the JSON of ``vdrive-eval openloop
+--format json``) and the per-sample table. The definitions are in METRICS.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from vdrive_eval import frames
+from vdrive_eval.config import Protocol, load_protocol
+from vdrive_eval.io.groundtruth import GroundTruth
+from vdrive_eval.io.predictions import Predictions, align
+from vdrive_eval.metrics import collision as exact
+from vdrive_eval.metrics import raster
+from vdrive_eval.metrics.l2 import l2_per_step
+from vdrive_eval.metrics.reduce import StepStats, horizon_columns
+from vdrive_eval.metrics.collision import box_corners
+from vdrive_eval.types import COMMANDS
+
+RESULT_FORMAT = "vdrive-eval/openloop-metrics"
+METRIC_KEYS = ("l2_1s_m", "l2_2s_m", "l2_3s_m", "l2_avg_m",
+               "collision_1s_pct", "collision_2s_pct", "collision_3s_pct", "collision_avg_pct")
+
+
+@dataclass(frozen=True)
+class StepValues:
+    """Per-sample, per-step values of one evaluation (N samples, T steps).
+
+    Attributes:
+        included: [N] the sample takes part; ``excluded_reason`` [N] says why not.
+        l2, l2_counted: [N, T] error (m) and whether it counts.
+        collision, collision_counted: [N, T] prediction collides, and whether that step counts.
+        gt_collision: [N, T] the ground-truth footprint itself overlaps an agent.
+    """
+
+    included: np.ndarray
+    excluded_reason: np.ndarray
+    l2: np.ndarray
+    l2_counted: np.ndarray
+    collision: np.ndarray
+    collision_counted: np.ndarray
+    gt_collision: np.ndarray
+
+
+def _agent_rows(gt: GroundTruth, protocol: Protocol, included: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(boxes [K, 5], sample [K], step [K]) of the agent boxes the protocol counts."""
+    cats = np.array([protocol.counts_category(c) for c in gt.agent_category], dtype=bool)
+    keep = cats & included[gt.agent_sample]
+    fut = gt.agent_future
+    exists = ~np.isnan(fut[..., 0])  # [M, T]
+    if protocol.agents == "track_forward":
+        present = ~np.isnan(gt.agent_present[:, 0])
+        keep &= present
+        if protocol.range_filter_lidar_m is not None:
+            rx, ry = protocol.range_filter_lidar_m
+            p = gt.agent_present
+            with np.errstate(invalid="ignore"):
+                keep &= (np.abs(p[:, 0]) < rx) & (np.abs(p[:, 1]) < ry)
+        exists = np.logical_and.accumulate(exists, axis=1)  # stop at the first missing keyframe
+    m_idx, t_idx = np.nonzero(exists & keep[:, None])
+    pose = fut[m_idx, t_idx]
+    boxes = np.column_stack([pose, gt.agent_size[m_idx]])
+    return boxes, gt.agent_sample[m_idx], t_idx
+
+
+def step_values(preds: Predictions, gt: GroundTruth, protocol: Protocol, allow_missing: bool = False) -> StepValues:
+    """Per-sample, per-step L2 and collision of ``preds`` against ``gt`` under ``protocol``."""
+    if protocol.frame != "gt":
+        gt = gt.in_frame(protocol.frame)
+    al = align(preds, gt, allow_missing=allow_missing)
+    n, t = len(gt), gt.horizon
+    valid = gt.ego_future_valid
+    reason = np.full(n, None, dtype=object)
+    reason[~al.has_prediction] = "missing_prediction"
+    if protocol.sample_set == "valid_steps":
+        reason[(reason == None) & ~valid.any(axis=1)] = "no_valid_future"  # noqa: E711
+    elif protocol.sample_set == "full_future":
+        reason[(reason == None) & ~valid.all(axis=1)] = "incomplete_future"  # noqa: E711
+    included = reason == None  # noqa: E711
+    inc2 = included[:, None] & np.ones((1, t), dtype=bool)
+
+    gt_xy = gt.ego_future[..., :2]
+    pred_xy = np.where(included[:, None, None], al.trajectory, gt_xy)  # placeholders never count
+    l2 = l2_per_step(pred_xy, gt_xy)
+    if protocol.l2_masked_steps == "zero":
+        l2 = np.where(valid, l2, 0.0)
+        l2_counted = inc2
+    else:
+        l2_counted = inc2 & valid
+
+    boxes, b_sample, b_step = _agent_rows(gt, protocol, included)
+    if protocol.collision_engine == "exact":
+        offset = gt.footprint_offset_m if protocol.footprint_offset == "gt" else np.full(n, float(protocol.footprint_offset))
+        fwd = frames.forward_heading(gt.frame)
+        min_step = protocol.min_heading_step_m or 0.0
+        head = exact.headings_from_displacement(pred_xy, fwd, min_step)
+        if protocol.ego_heading == "prediction_or_displacement":
+            head = np.where(np.isnan(al.heading), head, al.heading)
+        ego_pred = exact.ego_footprints(pred_xy, head, offset[:, None], gt.ego_length_m, gt.ego_width_m)
+        ego_gt = exact.ego_footprints(gt_xy, gt.ego_future[..., 2], offset[:, None], gt.ego_length_m, gt.ego_width_m)
+        pred_col = exact.any_collision(ego_pred, boxes, b_sample, b_step)
+        gt_col = exact.any_collision(ego_gt, boxes, b_sample, b_step)
+    else:
+        grid = protocol.grid
+        offset = gt.footprint_offset_m[0] if protocol.footprint_offset == "gt" else float(protocol.footprint_offset)
+        pixels = raster.ego_pixels(grid, gt.ego_length_m, gt.ego_width_m, offset)
+        cells_pred = raster.footprint_cells(pred_xy, pixels, grid)
+        cells_gt = raster.footprint_cells(np.where(valid[..., None], gt_xy, 0.0), pixels, grid)
+        poly = raster.box_pixel_corners(box_corners(boxes), grid)
+        pred_col, gt_col = raster.occupied_at([cells_pred, cells_gt], poly, b_sample, b_step, grid)
+        if protocol.invalid_future_frames == "occupied":
+            pred_col = pred_col | ~valid
+            gt_col = gt_col | ~valid
+
+    if protocol.collision_denominator == "counted_steps":
+        col_counted = inc2 & valid & ~gt_col
+        col = pred_col
+    else:
+        col_counted = inc2
+        col = pred_col & ~gt_col
+    return StepValues(included=included, excluded_reason=reason, l2=l2, l2_counted=l2_counted,
+                      collision=col, collision_counted=col_counted, gt_collision=gt_col & valid)
+
+
+def _nan_to_none(values: list[float]) -> list[float | None]:
+    return [None if (v is None or np.isnan(v)) else float(v) for v in values]
+
+
+def summarize(sv: StepValues, protocol: Protocol, rows: np.ndarray | None = None) -> dict[str, Any]:
+    """Headline metrics and per-step values of the samples at ``rows`` (default: all)."""
+    sel = slice(None) if rows is None else rows
+    l2 = StepStats.of(sv.l2[sel], sv.l2_counted[sel]).per_step()
+    col = StepStats.of(sv.collision[sel].astype(np.float64), sv.collision_counted[sel]).per_step() * 100.0
+    l2_cols = horizon_columns(l2, protocol.steps_per_column, protocol.reduction)
+    col_cols = horizon_columns(col, protocol.steps_per_column, protocol.reduction)
+    metrics = dict(zip(METRIC_KEYS, _nan_to_none(l2_cols + col_cols)))
+    return {"n_evaluated": int(sv.included[sel].sum()), "metrics": metrics,
+            "per_step": {"l2_m": _nan_to_none(list(l2)), "collision_pct": _nan_to_none(list(col))}}
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """``summary``: the JSON output of ``openloop``; ``per_sample``: one row per sample."""
+
+    summary: dict[str, Any]
+    per_sample: pd.DataFrame
+
+
+def per_sample_table(sv: StepValues, gt: GroundTruth) -> pd.DataFrame:
+    """One row per sample: token, scene, command, exclusion, per-step L2 and collision (NaN = not counted)."""
+    t = sv.l2.shape[1]
+    data: dict[str, Any] = {"token": gt.tokens, "scene": gt.scenes, "command": gt.commands,
+                            "evaluated": sv.included, "excluded_reason": sv.excluded_reason}
+    for j in range(t):
+        data[f"l2_step{j + 1}_m"] = np.where(sv.l2_counted[:, j], sv.l2[:, j], np.nan)
+    for j in range(t):
+        data[f"collision_step{j + 1}"] = np.where(sv.collision_counted[:, j], sv.collision[:, j].astype(float), np.nan)
+    for j in range(t):
+        data[f"gt_collision_step{j + 1}"] = sv.gt_collision[:, j]
+    return pd.DataFrame(data)
+
+
+def evaluate(preds: Predictions, gt: GroundTruth, protocol: Protocol | str = "vdrive",
+             allow_missing: bool = False) -> EvalResult:
+    """Evaluate ``preds`` against ``gt``; see the module docstring."""
+    if isinstance(protocol, str):
+        protocol = load_protocol(protocol)
+    if gt.horizon != protocol.horizon:
+        from vdrive_eval.errors import input_error  # noqa: PLC0415
+
+        raise input_error(f"horizon is {gt.horizon}, protocol {protocol.name!r} needs {protocol.horizon}",
+                          gt.source, field="horizon")
+    if abs(gt.dt_s - protocol.dt_s) > 1e-9:
+        from vdrive_eval.errors import input_error  # noqa: PLC0415
+
+        raise input_error(f"dt_s is {gt.dt_s}, protocol {protocol.name!r} needs {protocol.dt_s}", gt.source, field="dt_s")
+    sv = step_values(preds, gt, protocol, allow_missing=allow_missing)
+    reasons, counts = np.unique(sv.excluded_reason[~sv.included].astype(str), return_counts=True)
+    overall = summarize(sv, protocol)
+    by_command = {}
+    for cmd in COMMANDS:
+        rows = np.flatnonzero(gt.commands == cmd)
+        by_command[cmd] = summarize(sv, protocol, rows) | {"n_samples": int(len(rows))}
+    summary = {
+        "format": RESULT_FORMAT,
+        "version": 1,
+        "kind": "openloop",
+        "method": preds.method,
+        "protocol": protocol.name,
+        "protocol_version": protocol.version,
+        "reduction": protocol.reduction,
+        "frame": protocol.frame if protocol.frame != "gt" else gt.frame,
+        "ground_truth": gt.source,
+        "predictions": preds.source,
+        "n_samples": int(len(gt)),
+        "n_evaluated": overall["n_evaluated"],
+        "excluded": {str(r): int(c) for r, c in zip(reasons, counts)},
+        "gt_collision_steps": int((sv.gt_collision & sv.included[:, None]).sum()),
+        "metrics": overall["metrics"],
+        "per_step": overall["per_step"],
+        "by_command": by_command,
+    }
+    return EvalResult(summary=summary, per_sample=per_sample_table(sv, gt))

@@ -1,0 +1,264 @@
+"""The ground-truth file (``vdrive-eval/groundtruth`` v1) and its in-memory, array form.
+
+The JSON layout is documented in METRICS.md and README.md. :func:`load_groundtruth` validates
+every field (naming the file, the sample token and the field on error) and returns a
+:class:`GroundTruth` of flat numpy arrays, so that metrics run vectorised over all samples.
+Notation: N samples, T future steps, M agents (over all samples).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vdrive_eval import frames
+from vdrive_eval.errors import input_error
+from vdrive_eval.io.files import read_json
+from vdrive_eval.types import COMMANDS, FRAMES, Frame
+
+GT_FORMAT = "vdrive-eval/groundtruth"
+GT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """Ground truth of N samples as arrays (all positions in ``frame`` of each current sample).
+
+    Attributes:
+        tokens, scenes, commands: [N] str.
+        lidar_to_ego: [N, 3] (x, y, yaw) of each sample.
+        ego_future: [N, T, 3] (x, y, yaw); rows past the scene end are meaningless.
+        ego_future_valid: [N, T] bool.
+        agent_sample: [M] index of the sample each agent belongs to.
+        agent_category, agent_instance: [M] str.
+        agent_size: [M, 2] (length, width) m.
+        agent_present: [M, 3] current (x, y, yaw), NaN when not annotated now.
+        agent_future: [M, T, 3], NaN where not annotated at that future keyframe.
+        samples: the raw sample records (for ego_status, ego_past and unknown extra keys).
+    """
+
+    source: str
+    frame: str
+    dt_s: float
+    horizon: int
+    ego_length_m: float
+    ego_width_m: float
+    footprint_offset_m: np.ndarray  # [N] per sample (the file's scalar, moved with the frame)
+    tokens: np.ndarray
+    scenes: np.ndarray
+    commands: np.ndarray
+    timestamps_us: np.ndarray
+    lidar_to_ego: np.ndarray
+    ego_future: np.ndarray
+    ego_future_valid: np.ndarray
+    agent_sample: np.ndarray
+    agent_category: np.ndarray
+    agent_instance: np.ndarray
+    agent_size: np.ndarray
+    agent_present: np.ndarray
+    agent_future: np.ndarray
+    samples: tuple[dict[str, Any], ...]
+
+    def __len__(self) -> int:
+        return len(self.tokens)
+
+    def index(self) -> dict[str, int]:
+        """token -> row."""
+        return {t: i for i, t in enumerate(self.tokens)}
+
+    def subset(self, rows: np.ndarray) -> "GroundTruth":
+        """Ground truth of the samples at ``rows`` (in that order)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        remap = np.full(len(self), -1, dtype=np.int64)
+        remap[rows] = np.arange(len(rows))
+        keep = np.isin(self.agent_sample, rows)
+        order = np.argsort(remap[self.agent_sample[keep]], kind="stable")
+        pick = lambda a: a[keep][order]  # noqa: E731
+        return replace(
+            self, tokens=self.tokens[rows], scenes=self.scenes[rows], commands=self.commands[rows],
+            timestamps_us=self.timestamps_us[rows], lidar_to_ego=self.lidar_to_ego[rows],
+            footprint_offset_m=self.footprint_offset_m[rows],
+            ego_future=self.ego_future[rows], ego_future_valid=self.ego_future_valid[rows],
+            agent_sample=remap[self.agent_sample[keep]][order], agent_category=pick(self.agent_category),
+            agent_instance=pick(self.agent_instance), agent_size=pick(self.agent_size),
+            agent_present=pick(self.agent_present), agent_future=pick(self.agent_future),
+            samples=tuple(self.samples[i] for i in rows),
+        )
+
+    def in_frame(self, frame: str) -> "GroundTruth":
+        """The same ground truth with every position and heading converted to ``frame``.
+
+        Agent boxes move rigidly; the ego trajectory also changes its tracked point (rear axle
+        in ``ego``, lidar origin in ``lidar_top``, see :func:`vdrive_eval.frames.convert_trajectories`),
+        and the footprint offset changes by the lidar's x position so that the box stays put.
+        """
+        frame = Frame(frame).value
+        if frame == self.frame:
+            return self
+        l2e = self.lidar_to_ego
+        xy, yaw = frames.convert_trajectories(self.ego_future[..., :2], self.ego_future[..., 2],
+                                              self.frame, frame, l2e)
+        ego_future = np.concatenate([xy, yaw[..., None]], axis=-1)
+        shift = l2e[:, 0] if frame == Frame.EGO.value else -l2e[:, 0]
+        return replace(
+            self, frame=frame, footprint_offset_m=self.footprint_offset_m + shift,
+            ego_future=ego_future,
+            agent_present=_rigid(self.agent_present[:, None, :], l2e[self.agent_sample], self.frame)[:, 0, :],
+            agent_future=_rigid(self.agent_future, l2e[self.agent_sample], self.frame),
+        )
+
+
+def _rigid(poses: np.ndarray, l2e: np.ndarray, src: str) -> np.ndarray:
+    """Poses [R, T, 3] of R rows moved rigidly from ``src`` to the other frame (per-row lidar_to_ego)."""
+    if src == Frame.LIDAR_TOP.value:
+        params = l2e
+    else:
+        params = np.array([frames.inverse(*row) for row in l2e]).reshape(-1, 3)
+    tx, ty, yaw = (params[:, i, None] for i in range(3))
+    c, s = np.cos(yaw), np.sin(yaw)
+    out = np.empty_like(poses)
+    out[..., 0] = c * poses[..., 0] - s * poses[..., 1] + tx
+    out[..., 1] = s * poses[..., 0] + c * poses[..., 1] + ty
+    out[..., 2] = poses[..., 2] + yaw
+    return out
+
+
+# ----------------------------------------------------------------------------------- parsing
+
+
+def _num(value: Any, file: str, record: str, field: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise input_error(f"expected a number, got {type(value).__name__}", file, record, field)
+    if not math.isfinite(value):
+        raise input_error(f"{value} is not a finite number", file, record, field)
+    return float(value)
+
+
+def _vec(value: Any, n: int, file: str, record: str, field: str) -> list[float]:
+    if not isinstance(value, list) or len(value) != n:
+        got = f"length {len(value)}" if isinstance(value, list) else type(value).__name__
+        raise input_error(f"expected a list of {n} numbers, got {got}", file, record, field)
+    return [_num(v, file, record, field) for v in value]
+
+
+def groundtruth_from_dict(raw: Any, source: str = "<ground truth>") -> GroundTruth:
+    """Validate a parsed ground-truth JSON object and build its array form."""
+    f = source
+    if not isinstance(raw, dict):
+        raise input_error("expected a JSON object", f)
+    if raw.get("format") != GT_FORMAT:
+        raise input_error(f"format is {raw.get('format')!r}, expected {GT_FORMAT!r}", f, field="format")
+    if raw.get("version") != GT_VERSION:
+        raise input_error(f"version {raw.get('version')!r} is not supported (expected {GT_VERSION})", f, field="version")
+    frame = raw.get("frame")
+    if frame not in FRAMES:
+        raise input_error(f"unknown frame {frame!r}, expected one of {FRAMES}", f, field="frame")
+    dt = _num(raw.get("dt_s"), f, None, "dt_s")
+    horizon = raw.get("horizon")
+    if not isinstance(horizon, int) or isinstance(horizon, bool) or horizon < 1:
+        raise input_error(f"expected a positive integer, got {horizon!r}", f, field="horizon")
+    ego = raw.get("ego")
+    if not isinstance(ego, dict):
+        raise input_error("expected an object", f, field="ego")
+    ego_len = _num(ego.get("length_m"), f, "ego", "length_m")
+    ego_wid = _num(ego.get("width_m"), f, "ego", "width_m")
+    ego_off = _num(ego.get("footprint_offset_m"), f, "ego", "footprint_offset_m")
+    samples = raw.get("samples")
+    if not isinstance(samples, list):
+        raise input_error("expected a list of samples", f, field="samples")
+    if not samples:
+        raise input_error("holds no samples", f, field="samples")
+
+    T = horizon
+    n = len(samples)
+    tokens, scenes, commands, stamps = [], [], [], []
+    l2e = np.zeros((n, 3))
+    fut = np.zeros((n, T, 3))
+    valid = np.zeros((n, T), dtype=bool)
+    a_sample, a_cat, a_inst, a_size, a_pres, a_fut = [], [], [], [], [], []
+    seen: set[str] = set()
+    for i, s in enumerate(samples):
+        if not isinstance(s, dict):
+            raise input_error("expected an object", f, f"sample #{i}")
+        tok = s.get("token")
+        if not isinstance(tok, str) or not tok:
+            raise input_error("missing or empty token", f, f"sample #{i}", "token")
+        rec = f"sample '{tok}'"
+        if tok in seen:
+            raise input_error("duplicate token", f, rec, "token")
+        seen.add(tok)
+        tokens.append(tok)
+        scenes.append(str(s.get("scene", "")))
+        cmd = s.get("command")
+        if cmd not in COMMANDS:
+            raise input_error(f"{cmd!r} is not one of {COMMANDS}", f, rec, "command")
+        commands.append(cmd)
+        ts = s.get("timestamp_us", 0)
+        stamps.append(int(_num(ts, f, rec, "timestamp_us")))
+        le = s.get("lidar_to_ego")
+        if not isinstance(le, dict):
+            raise input_error("expected an object {x, y, yaw}", f, rec, "lidar_to_ego")
+        l2e[i] = [_num(le.get(k), f, rec, f"lidar_to_ego.{k}") for k in ("x", "y", "yaw")]
+        ef = s.get("ego_future")
+        if not isinstance(ef, list) or len(ef) != T:
+            raise input_error(f"expected {T} rows [x, y, yaw] (the file's horizon)", f, rec, "ego_future")
+        for t, row in enumerate(ef):
+            fut[i, t] = _vec(row, 3, f, rec, f"ego_future[{t}]")
+        ev = s.get("ego_future_valid")
+        if not isinstance(ev, list) or len(ev) != T or not all(isinstance(v, bool) for v in ev):
+            raise input_error(f"expected {T} booleans", f, rec, "ego_future_valid")
+        valid[i] = ev
+        agents = s.get("agents", [])
+        if not isinstance(agents, list):
+            raise input_error("expected a list", f, rec, "agents")
+        for j, a in enumerate(agents):
+            arec = f"{rec}: agent #{j}"
+            if not isinstance(a, dict):
+                raise input_error("expected an object", f, arec)
+            cat = a.get("category")
+            if not isinstance(cat, str):
+                raise input_error("expected a category name", f, arec, "category")
+            size = (_num(a.get("length_m"), f, arec, "length_m"), _num(a.get("width_m"), f, arec, "width_m"))
+            if size[0] <= 0 or size[1] <= 0:
+                raise input_error(f"box size {size} must be positive", f, arec, "length_m")
+            pres = a.get("present")
+            pres_v = [math.nan] * 3 if pres is None else _vec(pres, 3, f, arec, "present")
+            af = a.get("future")
+            if not isinstance(af, list) or len(af) != T:
+                raise input_error(f"expected {T} entries ([x, y, yaw] or null)", f, arec, "future")
+            fut_v = [[math.nan] * 3 if r is None else _vec(r, 3, f, arec, f"future[{t}]") for t, r in enumerate(af)]
+            a_sample.append(i)
+            a_cat.append(cat)
+            a_inst.append(str(a.get("instance", "")))
+            a_size.append(size)
+            a_pres.append(pres_v)
+            a_fut.append(fut_v)
+    m = len(a_sample)
+    return GroundTruth(
+        source=f, frame=frame, dt_s=dt, horizon=T, ego_length_m=ego_len, ego_width_m=ego_wid,
+        footprint_offset_m=np.full(n, ego_off), tokens=np.array(tokens, dtype=object), scenes=np.array(scenes, dtype=object),
+        commands=np.array(commands, dtype=object), timestamps_us=np.array(stamps, dtype=np.int64),
+        lidar_to_ego=l2e, ego_future=fut, ego_future_valid=valid,
+        agent_sample=np.array(a_sample, dtype=np.int64), agent_category=np.array(a_cat, dtype=object),
+        agent_instance=np.array(a_inst, dtype=object),
+        agent_size=np.array(a_size, dtype=np.float64).reshape(m, 2),
+        agent_present=np.array(a_pres, dtype=np.float64).reshape(m, 3),
+        agent_future=np.array(a_fut, dtype=np.float64).reshape(m, T, 3),
+        samples=tuple(samples),
+    )
+
+
+def load_groundtruth(path: str | Path) -> GroundTruth:
+    """Read and validate a ground-truth JSON file."""
+    return groundtruth_from_dict(read_json(path), str(path))
+
+
+def default_groundtruth_path() -> Path:
+    """The embedded default ground truth (val split of the default synthetic dataset)."""
+    from importlib import resources  # noqa: PLC0415
+
+    return Path(str(resources.files("vdrive_eval").joinpath("data", "default_gt.json")))
