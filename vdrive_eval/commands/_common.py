@@ -1,0 +1,50 @@
+"""Options and helpers shared by the commands that need ground truth or write output."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import click
+
+from vdrive_eval.io.groundtruth import GroundTruth
+
+
+def gt_options(func: Callable) -> Callable:
+    """``--gt FILE`` or ``--dataroot DIR --version V --split S``; default: the embedded data."""
+    func = click.option("--split", default="val", show_default=True,
+                        help="Scene split with --dataroot: train, val, mini_train, mini_val or all.")(func)
+    func = click.option("--version", "nusc_version", default="v1.0-trainval", show_default=True,
+                        help="nuScenes version folder with --dataroot.")(func)
+    func = click.option("--dataroot", type=click.Path(file_okay=False, path_type=Path),
+                        help="nuScenes root: build the ground truth from its tables.")(func)
+    func = click.option("--gt", "gt_path", type=click.Path(dir_okay=False, path_type=Path),
+                        help="Ground-truth file (vdrive-eval gt build). Default: the embedded synthetic val split.")(func)
+    return func
+
+
+def resolve_groundtruth(gt_path: Path | None, dataroot: Path | None, nusc_version: str, split: str) -> GroundTruth:
+    """The ground truth named by :func:`gt_options`."""
+    from vdrive_eval.io.groundtruth import default_groundtruth_path, groundtruth_from_dict, load_groundtruth  # noqa: PLC0415
+
+    if gt_path is not None and dataroot is not None:
+        raise click.UsageError("give either --gt or --dataroot, not both")
+    if gt_path is not None:
+        return load_groundtruth(gt_path)
+    if dataroot is not None:
+        from vdrive_eval.io.nuscenes import build_groundtruth  # noqa: PLC0415
+
+        raw = build_groundtruth(dataroot, nusc_version, split=split, frame="ego", progress=True)
+        return groundtruth_from_dict(raw, f"{dataroot}/{nusc_version} ({split})")
+    return load_groundtruth(default_groundtruth_path())
+
+
+def emit(text: str, out: Path | None) -> None:
+    """Print ``text`` or write it atomically to ``out``."""
+    if out is None:
+        click.echo(text, nl=False)
+    else:
+        from vdrive_eval.io.files import write_text_atomic  # noqa: PLC0415
+
+        write_text_atomic(out, text)
+        click.echo(f"wrote {out}", err=True)

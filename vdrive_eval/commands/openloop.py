@@ -1,0 +1,65 @@
+"""``vdrive-eval openloop``: L2 and collision of one planner's predictions."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from vdrive_eval.commands._common import emit, gt_options, resolve_groundtruth
+from vdrive_eval.config import DEFAULT_PROTOCOL
+from vdrive_eval.report.openloop_text import FORMATS
+
+
+@click.command()
+@click.argument("predictions", type=click.Path(path_type=Path), required=False)
+@gt_options
+@click.option("--protocol", default=DEFAULT_PROTOCOL, show_default=True,
+              help="Metric convention: vdrive, uniad, uniad-stp3, vad (vdrive-eval protocols), or a protocol JSON file.")
+@click.option("--frame", type=click.Choice(["ego", "lidar_top"]), default=None,
+              help="Frame of a bare {token: [[x, y], ...]} file (default ego); a full file states its own.")
+@click.option("--input-format", default=None,
+              help="Read another planner's output directly (uniad, vad, opendrivevla, gpt-driver; see vdrive-eval convert).")
+@click.option("--trust-pickle", is_flag=True, help="With --input-format: allow arbitrary objects in pickles.")
+@click.option("--model", "model_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Run a trained VDRive checkpoint folder (vdrive-eval train) instead of reading PREDICTIONS.")
+@click.option("--allow-missing", is_flag=True, help="Evaluate the samples that have predictions; report the rest as excluded.")
+@click.option("--format", "fmt", type=click.Choice(FORMATS), default="table", show_default=True)
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), help="Write the output here (atomically) instead of stdout.")
+@click.option("--per-sample", type=click.Path(dir_okay=False, path_type=Path),
+              help="Also write one CSV row per sample: token, scene, command, per-step L2 and collision.")
+def openloop(predictions, gt_path, dataroot, nusc_version, split, protocol, frame, input_format, trust_pickle,
+             model_dir, allow_missing, fmt, out, per_sample):
+    """Open-loop planning metrics (L2 in m, collision in %) at 1 s / 2 s / 3 s.
+
+    Every number is computed under a named PROTOCOL that the header prints; the definitions are
+    in METRICS.md. Without --gt or --dataroot the embedded synthetic nuScenes-format val split is used.
+
+    \b
+    Examples:
+      vdrive-eval openloop predictions/constant_velocity.json
+      vdrive-eval openloop preds.json --gt gt.json --protocol uniad --format json --out m.json
+      vdrive-eval openloop results.pkl --input-format uniad --gt gt.json
+    """
+    from vdrive_eval.config import load_protocol  # noqa: PLC0415
+    from vdrive_eval.evaluate import evaluate  # noqa: PLC0415
+    from vdrive_eval.io.files import write_text_atomic  # noqa: PLC0415
+    from vdrive_eval.io.predictions import load_predictions, predictions_from_dict  # noqa: PLC0415
+    from vdrive_eval.report.openloop_text import render  # noqa: PLC0415
+
+    proto = load_protocol(protocol)
+    gt = resolve_groundtruth(gt_path, dataroot, nusc_version, split)
+    if model_dir is not None:
+        if predictions is not None:
+            raise click.UsageError("give either PREDICTIONS or --model, not both")
+        from vdrive_eval.model.run import predict_for_groundtruth  # noqa: PLC0415
+
+        preds = predictions_from_dict(predict_for_groundtruth(model_dir, gt), f"{model_dir} (model)")
+    elif predictions is None:
+        raise click.UsageError("missing PREDICTIONS (or --model RUN_DIR)")
+    else:
+        preds = load_predictions(predictions, frame=frame, input_format=input_format, trust_pickle=trust_pickle)
+    result = evaluate(preds, gt, proto, allow_missing=allow_missing)
+    if per_sample is not None:
+        write_text_atomic(per_sample, result.per_sample.to_csv(index=False))
+    emit(render(result.summary, fmt), out)
