@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "synth": "vdrive_eval.commands.synth:synth",
     "protocols": "vdrive_eval.commands.protocols:protocols",
     "closedloop": "vdrive_eval.commands.closedloop:closedloop",
+    "convert": "vdrive_eval.commands.convert:convert",
 }
 
 
