@@ -1,0 +1,1 @@
+"""Tests of vdrive_eval.closedloop (Bench2Drive closed-loop metrics)."""
