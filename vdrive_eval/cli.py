@@ -22,6 +22,8 @@ COMMANDS: dict[str, str] = {
     "gt": "vdrive_eval.commands.gt:gt",
     "synth": "vdrive_eval.commands.synth:synth",
     "protocols": "vdrive_eval.commands.protocols:protocols",
+    "train": "vdrive_eval.commands.train:train",
+    "run": "vdrive_eval.commands.run:run",
     "closedloop": "vdrive_eval.commands.closedloop:closedloop",
     "convert": "vdrive_eval.commands.convert:convert",
 }

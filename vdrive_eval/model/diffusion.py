@@ -218,17 +218,24 @@ class DiffusionQL(nn.Module):
         q_loss = -q1.mean() / q2.abs().mean().detach().clamp(min=1e-6)
         return bc + self.cfg.omega_q * q_loss, bc, q_loss
 
-    def train_step(self, batch, opt_actor, opt_critic, generator=None) -> dict[str, float]:
-        """One critic update then one actor update, then target and EMA updates; returns the losses."""
+    def train_step(self, batch, opt_actor, opt_critic, generator=None, sync_grads=None) -> dict[str, float]:
+        """One critic update then one actor update, then target and EMA updates; returns the losses.
+
+        ``sync_grads(module)``, when given, runs after each backward pass (data-parallel training
+        averages the gradients across processes there).
+        """
+        sync = sync_grads or (lambda module: None)
         c_loss = self.critic_loss(batch, generator)
         opt_critic.zero_grad()
         c_loss.backward()
+        sync(self.critic)
         nn.utils.clip_grad_norm_(self.critic.parameters(), self.cfg.grad_clip)
         opt_critic.step()
         self.critic.requires_grad_(False)  # the actor's Q term must not move the critic
         a_loss, bc, q_loss = self.actor_loss(batch, generator)
         opt_actor.zero_grad()
         a_loss.backward()
+        sync(self.actor)
         nn.utils.clip_grad_norm_(self.actor.parameters(), self.cfg.grad_clip)
         opt_actor.step()
         self.critic.requires_grad_(True)

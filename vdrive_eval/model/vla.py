@@ -178,6 +178,10 @@ class CompactVLA(nn.Module):
         h = self.norm(self.encoder(x)[:, -self.layout.length:])
         return self.head(h).masked_fill(~self.allowed, float("-inf"))
 
+    def forward(self, image, prev_action, prev_command) -> torch.Tensor:
+        """Masked logits [B, L, V] (the call DistributedDataParallel wraps)."""
+        return self.logits(image, prev_action, prev_command)
+
     def token_log_probs(self, image, prev_action, prev_command, tokens: torch.Tensor) -> torch.Tensor:
         """Log-probability [B, L] of each target token id in ``tokens`` [B, L]."""
         logp = self.logits(image, prev_action, prev_command).log_softmax(-1)

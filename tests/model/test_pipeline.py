@@ -1,0 +1,100 @@
+"""The tiny config trains end to end, resumes, and `run` writes a valid predictions file."""
+
+import json
+import math
+
+import pytest
+import torch
+from click.testing import CliRunner
+
+from vdrive_eval.cli import main
+from vdrive_eval.model import pipeline
+from vdrive_eval.model.data import random_model_data
+
+torch.set_num_threads(1)
+DATA = "random:48"
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("run") / "tiny"
+    result = CliRunner().invoke(main, ["train", "--config", "tiny", "--data", DATA, "--out", str(run_dir),
+                                       "--device", "cpu", "--quiet"])
+    assert result.exit_code == 0, result.output
+    return run_dir
+
+
+def test_every_stage_writes_a_checkpoint_and_a_loss_csv(trained):
+    for stage in pipeline.STAGES:
+        assert (trained / f"{stage}.pt").exists()
+        lines = (trained / "losses" / f"{stage}.csv").read_text().splitlines()
+        assert len(lines) >= 2, stage
+    assert json.loads((trained / "config.json").read_text())["name"] == "tiny"
+
+
+def test_run_writes_a_canonical_predictions_file(trained, tmp_path):
+    out = tmp_path / "preds.json"
+    result = CliRunner().invoke(main, ["run", "--checkpoint", str(trained), "--data", DATA, "--split", "val",
+                                       "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    blob = json.loads(out.read_text())
+    assert (blob["format"], blob["version"], blob["method"], blob["frame"]) == \
+        ("vdrive-eval/predictions", 1, "VDRive", "ego")
+    val = random_model_data(48, seed=1)
+    assert sorted(blob["predictions"]) == sorted(val.tokens)
+    for p in blob["predictions"].values():
+        assert len(p["trajectory"]) == 6 and all(len(xy) == 2 for xy in p["trajectory"])
+        assert len(p["heading"]) == 6 and all(math.isfinite(h) for h in p["heading"])
+        assert p["command"] in ("left", "right", "straight")
+        a = p["action"]
+        assert -1 <= a["steer"] <= 1 and 0 <= a["throttle"] <= 1 and 0 <= a["brake"] <= 1
+    assert blob["meta"]["config"]["name"] == "tiny" and blob["meta"]["code_version"]
+    from vdrive_eval.io.predictions import load_predictions
+
+    loaded = load_predictions(out)
+    assert len(loaded) == 48 and loaded.trajectory.shape == (48, 6, 2) and loaded.frame == "ego"
+
+
+def test_resume_retrains_only_missing_stages_and_is_deterministic(trained, tmp_path):
+    val = random_model_data(12, seed=1)
+    before = pipeline.predict_split(trained, val)
+    cfg = pipeline.load_config("tiny")
+    (trained / "policy.pt").rename(tmp_path / "policy.pt")
+    (trained / "refine.pt").rename(tmp_path / "refine.pt")
+    summary = pipeline.train(cfg, random_model_data(48), trained, device="cpu", progress=False)
+    assert summary["stages"] == {"tokenizer": "loaded", "vla_pretrain": "loaded", "vla_finetune": "loaded",
+                                 "reward_dataset": "loaded", "policy": "trained", "refine": "trained"}
+    assert pipeline.predict_split(trained, val) == before  # fixed seeds: the same weights again
+
+
+def test_different_config_in_the_same_run_dir_is_refused(trained, tmp_path):
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"name": "tiny", "seed": 1}))
+    result = CliRunner().invoke(main, ["train", "--config", str(other), "--data", DATA, "--out", str(trained),
+                                       "--quiet"])
+    assert result.exit_code == 2 and "different config" in result.output
+
+
+def test_unknown_config_key_is_an_input_error(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"policy": {"omega": 1.0}}))
+    with pytest.raises(Exception, match="unknown config key 'policy.omega'"):
+        pipeline.load_config(bad)
+
+
+def test_run_on_a_folder_that_is_not_a_run(tmp_path):
+    result = CliRunner().invoke(main, ["run", "--checkpoint", str(tmp_path), "--data", DATA,
+                                       "--out", str(tmp_path / "p.json")])
+    assert result.exit_code == 2 and "not a training run" in result.output
+
+
+@pytest.mark.parametrize("command", ["train", "run"])
+def test_help_has_an_example(command):
+    result = CliRunner().invoke(main, [command, "--help"])
+    assert result.exit_code == 0 and "Example" in result.output and f"vdrive-eval {command}" in result.output
+
+
+def test_packaged_configs_load():
+    for name in pipeline.NAMED_CONFIGS:
+        cfg = pipeline.load_config(name)
+        assert cfg["name"] == name and set(cfg) == set(pipeline.DEFAULTS)

@@ -1,0 +1,36 @@
+"""``vdrive-eval train``: train the VDRive pipeline (tokenizer -> VLA -> DPO -> rewards -> policy -> refinement)."""
+
+from __future__ import annotations
+
+import click
+
+
+@click.command("train")
+@click.option("--config", default="small", show_default=True,
+              help="Packaged config (small, tiny) or a JSON file overriding any of its keys.")
+@click.option("--data", "data_dir", required=True,
+              help="Dataset folder written by `vdrive-eval synth --camera` (its train split is used).")
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
+              help="Run folder: one checkpoint per stage, losses/<stage>.csv, config.json.")
+@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True,
+              help="auto = CUDA when available.")
+@click.option("--quiet", is_flag=True, default=False, help="No progress bars.")
+def train(config: str, data_dir: str, out_dir: str, device: str, quiet: bool) -> None:
+    """Train every stage of VDRive in order, resuming at the first stage without a checkpoint.
+
+    Stages: tokenizer (CVQ-VAE), VLA pre-training, preference fine-tuning (DPO), offline reward
+    dataset, diffusion policy with twin critic (Diffusion-QL), refinement head. Seeds are fixed by
+    the config. Under torchrun (WORLD_SIZE > 1) training is data-parallel (DistributedDataParallel).
+
+    \b
+    Examples:
+      vdrive-eval train --config tiny --data synth_cam --out runs/tiny
+      torchrun --nproc_per_node 2 "$(which vdrive-eval)" train --data synth_cam --out runs/small
+    """
+    from vdrive_eval.model.pipeline import train_command  # noqa: PLC0415 (torch loads only here)
+
+    summary = train_command(config, data_dir, out_dir, device=device, progress=not quiet,
+                            log=None if quiet else click.echo)
+    stages = ", ".join(f"{k} {v}" for k, v in summary["stages"].items())
+    click.echo(f"trained config {summary['config']} on {summary['train_samples']} samples into "
+               f"{summary['run_dir']} ({stages})")

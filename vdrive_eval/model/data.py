@@ -1,0 +1,162 @@
+"""The one place where the model meets data: arrays per split, torch datasets, and transitions.
+
+Notation: N samples, C x H x W camera image, S segmentation channels (drivable area, lane borders),
+T future waypoints (6 at 2 Hz).
+
+:class:`ModelData` holds one split as numpy arrays, in sample order, with the VLA's temporal pairing
+already resolved (the paper's ``VLA(I^{t-1}, u^{t-1}, n^{t-1}) -> (z^t, u^t, n^t, c^t)``):
+
+* inputs at sample i: ``image[i]`` (the front camera, float in [0, 1]), ``prev_action[i]`` (the
+  control of the previous sample of the same scene, its own control on a scene's first sample) and
+  ``prev_command[i]`` (one-hot, same rule);
+* targets at sample i: ``action[i]`` = ``u = [steer, throttle, brake]``, ``command[i]`` (index into
+  ``left, right, straight``), ``trajectory[i]`` [T, 2] and ``heading[i]`` [T] (ego frame of sample i);
+* the future observation: ``next_index[i]``, the next sample of the same scene (-1 on a scene's last
+  sample, where the sample's own image stands in);
+* the risky counterfactual (rejected side of the preference data): ``risky_image``, ``risky_seg``,
+  ``risky_trajectory``, ``risky_action``, ``has_risky`` [N] bool.
+
+``load_model_data(data_dir, split)`` reads a synthetic camera world written by ``vdrive-eval synth
+--camera``; :func:`random_model_data` builds random arrays of the same shapes for development and
+tests. Rewards for the offline dataset are computed by :func:`reward_fn_for`, the only place that
+knows which reward the data supports.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from typing import Callable
+
+import numpy as np
+
+COMMAND_NAMES = ("left", "right", "straight")
+
+
+@dataclass
+class ModelData:
+    """One split of model inputs and targets (module docstring)."""
+
+    tokens: list[str]
+    image: np.ndarray             # [N, C, H, W] float32 in [0, 1]
+    seg: np.ndarray               # [N, S, H, W] float32 0/1
+    prev_action: np.ndarray       # [N, 3]
+    prev_command: np.ndarray      # [N, 3] one-hot
+    action: np.ndarray            # [N, 3]
+    command: np.ndarray           # [N] int64
+    trajectory: np.ndarray        # [N, T, 2] ego metres
+    heading: np.ndarray           # [N, T] rad
+    next_index: np.ndarray        # [N] int64, -1 at a scene's end
+    risky_image: np.ndarray       # [N, C, H, W]
+    risky_seg: np.ndarray         # [N, S, H, W]
+    risky_trajectory: np.ndarray  # [N, T, 2]
+    risky_action: np.ndarray      # [N, 3]
+    has_risky: np.ndarray         # [N] bool
+    extras: dict = field(default_factory=dict)  # whatever the reward function needs (masks, cameras, agents)
+
+    def __len__(self) -> int:
+        return len(self.tokens)
+
+    @property
+    def image_shape(self) -> tuple[int, int, int]:
+        return tuple(self.image.shape[1:])
+
+    @property
+    def horizon(self) -> int:
+        return int(self.trajectory.shape[1])
+
+    def future(self) -> np.ndarray:
+        """Index of the future observation of every sample (itself at a scene's end) [N]."""
+        return np.where(self.next_index >= 0, self.next_index, np.arange(len(self)))
+
+    def subset(self, idx) -> "ModelData":
+        """Samples ``idx`` (``next_index`` re-mapped; futures outside the subset become -1)."""
+        idx = np.asarray(idx, dtype=np.int64)
+        remap = -np.ones(len(self), dtype=np.int64)
+        remap[idx] = np.arange(len(idx))
+        out = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "tokens":
+                out[f.name] = [v[i] for i in idx]
+            elif f.name == "extras":
+                out[f.name] = {k: (val[idx] if isinstance(val, np.ndarray) and len(val) == len(self) else val)
+                               for k, val in v.items()}
+            elif f.name == "next_index":
+                nxt = v[idx]
+                out[f.name] = np.where(nxt >= 0, remap[np.maximum(nxt, 0)], -1)
+            else:
+                out[f.name] = v[idx]
+        return ModelData(**out)
+
+
+def _one_hot(idx: np.ndarray, n: int = 3) -> np.ndarray:
+    return np.eye(n, dtype=np.float32)[idx]
+
+
+def random_model_data(n: int = 24, image_hw: tuple[int, int] = (32, 64), horizon: int = 6,
+                      scene_length: int = 6, seed: int = 0) -> ModelData:
+    """Random arrays with the shapes and ranges of :class:`ModelData` (for development and tests).
+
+    The targets depend on the image so that a model can learn them: the image brightness of the left
+    and right halves sets the steer, the top rows the speed.
+    """
+    rng = np.random.default_rng(seed)
+    h, w = image_hw
+    image = rng.random((n, 3, h, w), dtype=np.float32)
+    left, right = image[:, :, :, : w // 2].mean((1, 2, 3)), image[:, :, :, w // 2:].mean((1, 2, 3))
+    steer = np.clip((right - left) * 40, -1, 1).astype(np.float32)
+    speed = (4 + 40 * (image[:, :, : h // 4].mean((1, 2, 3)) - 0.5)).astype(np.float32)
+    t = 0.5 * np.arange(1, horizon + 1, dtype=np.float32)
+    traj = np.stack([speed[:, None] * t, -steer[:, None] * t**2], -1)
+    heading = np.arctan2(np.gradient(traj[..., 1], axis=1), np.gradient(traj[..., 0], axis=1))
+    action = np.stack([steer, np.clip(speed / 10, 0, 1), np.zeros(n, np.float32)], -1).astype(np.float32)
+    command = np.where(steer > 0.3, 1, np.where(steer < -0.3, 0, 2)).astype(np.int64)
+    seg = np.stack([image[:, 0] > 0.5, image[:, 1] > 0.9], 1).astype(np.float32)
+    pos = np.arange(n) % scene_length
+    prev = np.where(pos > 0, np.arange(n) - 1, np.arange(n))
+    nxt = np.where((pos < scene_length - 1) & (np.arange(n) < n - 1), np.arange(n) + 1, -1)
+    risky_traj = traj + np.stack([np.zeros_like(t), 0.5 * t**2], -1)[None]
+    risky_action = action.copy()
+    risky_action[:, 0] = np.clip(action[:, 0] - 0.6, -1, 1)
+    return ModelData(
+        tokens=[f"rand{i:04d}" for i in range(n)], image=image, seg=seg,
+        prev_action=action[prev], prev_command=_one_hot(command[prev]), action=action, command=command,
+        trajectory=traj.astype(np.float32), heading=heading.astype(np.float32), next_index=nxt.astype(np.int64),
+        risky_image=np.flip(image, axis=3).copy(), risky_seg=np.flip(seg, axis=3).copy(),
+        risky_trajectory=risky_traj.astype(np.float32), risky_action=risky_action, has_risky=np.ones(n, bool))
+
+
+#: reward_fn(data, sample indices [M], trajectories [M, T, 2], actions [M, 3], images [M, C, H, W]) -> [M]
+RewardFn = Callable[[ModelData, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+def proxy_reward(data: ModelData, idx: np.ndarray, traj: np.ndarray, action: np.ndarray) -> np.ndarray:
+    """Stand-in reward for data without masks: ``exp(-mean ||c - c_gt||^2 / 4)`` in (0, 1]."""
+    err = ((traj - data.trajectory[idx]) ** 2).sum(-1).mean(-1)
+    return np.exp(-err / 4.0)
+
+
+def reward_fn_for(data: ModelData) -> RewardFn:
+    """The reward the data supports (the paper's R when masks and cameras are present)."""
+    return data.extras.get("reward_fn", proxy_reward)
+
+
+def load_model_data(data_dir: str, split: str) -> ModelData:
+    """One split of a dataset folder written by ``vdrive-eval synth --camera``.
+
+    ``data_dir`` may also be ``random:N`` or ``random:N:SEED`` (:func:`random_model_data`, a
+    development source; ``split`` ``val`` uses seed + 1).
+    """
+    from vdrive_eval.errors import input_error
+
+    text = str(data_dir)
+    if text.startswith("random:"):
+        parts = text.split(":")
+        try:
+            n = int(parts[1])
+            seed = int(parts[2]) if len(parts) > 2 else 0
+        except (IndexError, ValueError):
+            raise input_error(f"--data {text!r}: expected random:N or random:N:SEED") from None
+        return random_model_data(n, seed=seed + (0 if split == "train" else 1))
+    raise input_error("reading a synthetic camera world is not available yet (vdrive_eval.synth camera "
+                      "output has not landed); use --data random:N for development", data_dir)
