@@ -58,7 +58,8 @@ def openloop(predictions, gt_path, dataroot, nusc_version, split, protocol, fram
     elif predictions is None:
         raise click.UsageError("missing PREDICTIONS (or --model RUN_DIR)")
     else:
-        preds = load_predictions(predictions, frame=frame, input_format=input_format, trust_pickle=trust_pickle)
+        preds = load_predictions(predictions, frame=frame, input_format=input_format, trust_pickle=trust_pickle,
+                                 horizon=gt.horizon)
     result = evaluate(preds, gt, proto, allow_missing=allow_missing)
     if per_sample is not None:
         write_text_atomic(per_sample, result.per_sample.to_csv(index=False))

@@ -15,8 +15,11 @@ def _reject_constant(name: str) -> float:
     raise ValueError(f"non-finite number {name} is not allowed")
 
 
-def read_json(path: str | os.PathLike) -> Any:
-    """Parse a JSON file strictly (NaN/Infinity rejected), raising InputError that names the file."""
+def read_json(path: str | os.PathLike, object_pairs_hook=None) -> Any:
+    """Parse a JSON file strictly (NaN/Infinity rejected), raising InputError that names the file.
+
+    ``object_pairs_hook`` is passed to :func:`json.loads` (e.g. to reject duplicate keys).
+    """
     path = Path(path)
     if not path.exists():
         raise input_error("file not found", path)
@@ -26,7 +29,7 @@ def read_json(path: str | os.PathLike) -> Any:
     if not text.strip():
         raise input_error("file is empty", path)
     try:
-        return json.loads(text, parse_constant=_reject_constant)
+        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=object_pairs_hook)
     except json.JSONDecodeError as exc:
         raise input_error(f"malformed JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}", path) from None
     except ValueError as exc:

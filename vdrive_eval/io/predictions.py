@@ -139,19 +139,19 @@ def _reject_duplicate_keys(path: str):
 
 
 def load_predictions(path: str | Path, frame: str | None = None, input_format: str | None = None,
-                     trust_pickle: bool = False) -> Predictions:
-    """Read a predictions file; ``input_format`` names a foreign format (see ``vdrive-eval convert``)."""
+                     trust_pickle: bool = False, horizon: int | None = None) -> Predictions:
+    """Read a predictions file; ``input_format`` names a foreign format (see ``vdrive-eval convert``).
+
+    ``horizon`` is the number of waypoints every trajectory must have (the ground truth's).
+    """
     if input_format not in (None, "vdrive"):
         from vdrive_eval.io.adapters import read_foreign  # noqa: PLC0415
 
         raw = read_foreign(path, input_format, trust_pickle=trust_pickle)
-        return predictions_from_dict(raw, str(path), frame=None)
-    import json  # noqa: PLC0415
-
+        return predictions_from_dict(raw, str(path), frame=None, horizon=horizon)
     p = Path(path)
-    read_json(p)  # validates existence, emptiness, syntax and NaN with a clear message
-    raw = json.loads(p.read_text(encoding="utf-8"), object_pairs_hook=_reject_duplicate_keys(str(p)))
-    return predictions_from_dict(raw, str(p), frame=frame)
+    raw = read_json(p, object_pairs_hook=_reject_duplicate_keys(str(p)))
+    return predictions_from_dict(raw, str(p), frame=frame, horizon=horizon)
 
 
 @dataclass(frozen=True)
