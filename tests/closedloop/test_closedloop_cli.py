@@ -125,3 +125,41 @@ def test_real_results_through_the_cli():
     out = json.loads(r.stdout)
     assert (round(out["driving_score"], 2), round(out["success_rate_pct"], 2)) == (42.35, 15.0)
     assert out["method"] == "VAD" and out["n_missing_routes"] == 7
+
+
+def _metric_info(n, lon_acc):
+    step = {"acceleration": [lon_acc, 0, 0], "angular_velocity": [0, 0, 0], "forward_vector": [1, 0, 0],
+            "right_vector": [0, 1, 0], "location": [0, 0, 0], "rotation": [0, 0, 0]}
+    return json.dumps({str(i): step for i in range(n)})
+
+
+def test_comfortness_and_traffic_signs_with_their_inputs(tmp_path, monkeypatch):
+    routes = write_routes(tmp_path / "r.xml", [(1, "T_Junction"), (2, "T_Junction")])
+    res = write_checkpoint(tmp_path / "m" / "a.json", [
+        raw_record(1, status="Perfect", scenario="T_Junction", save_name="s1"),
+        raw_record(2, status="Failed", score_route=70.0, scenario="T_Junction", save_name="s2"),
+    ])
+    for name, acc in (("s1", 0.5), ("s2", 3.0)):  # 3.0 m/s^2 > 2.40: every chunk of s2 fails
+        (tmp_path / "metrics" / name).mkdir(parents=True)
+        (tmp_path / "metrics" / name / "metric_info.json").write_text(_metric_info(40, acc))
+    thr = tmp_path / "thr.json"
+    thr.write_text('{"1": 0.4, "2": 0.6}')
+    monkeypatch.setenv("FORCE_COLOR", "1")  # rich treats stderr as a terminal: the progress bar runs
+    r = run(res, "--routes", routes, "--metric-dir", tmp_path / "metrics", "--junction-thresholds", thr,
+            "--ability-mode", "v004", "--format", "json")
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    assert out["comfortness"] == 50.0 and out["comfortness_n_routes"] == 2
+    # v004: route 1 passes S; route 2 fails S but passes J (0.70 > 0.6) -> 2 of 2
+    assert out["abilities"]["traffic_sign_pct"] == 100.0 and out["abilities"]["traffic_sign_strict_pct"] == 50.0
+    r = run(res, "--routes", routes, "--junction-thresholds", thr, "--format", "json")  # v003: (1 + 2) / 4
+    assert json.loads(r.stdout)["abilities"]["traffic_sign_pct"] == 75.0
+
+
+def test_missing_threshold_exit_2(tmp_path):
+    routes = write_routes(tmp_path / "r.xml", [(1, "T_Junction")])
+    res = write_checkpoint(tmp_path / "a.json", [raw_record(1, scenario="T_Junction")])
+    thr = tmp_path / "thr.json"
+    thr.write_text('{"5": 0.4}')
+    r = run(res, "--routes", routes, "--junction-thresholds", thr)
+    assert r.exit_code == 2 and f"Error: {thr}: no junction threshold for Traffic Signs route(s) 1" in r.stderr

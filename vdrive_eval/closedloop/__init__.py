@@ -1,1 +1,9 @@
-"""Bench2Drive closed-loop results: loading leaderboard checkpoints and computing the paper's metrics."""
+"""Bench2Drive closed-loop results: loading leaderboard checkpoints and computing the paper's metrics.
+
+Entry point: :func:`evaluate_closedloop` (returns the ``vdrive-eval/closedloop-metrics`` JSON object).
+Definitions: ``METRICS.md``, section "Closed-loop (Bench2Drive)".
+"""
+
+from vdrive_eval.closedloop.evaluate import evaluate_closedloop, load_closedloop, per_route_rows, summarize_closedloop
+
+__all__ = ["evaluate_closedloop", "load_closedloop", "per_route_rows", "summarize_closedloop"]

@@ -26,6 +26,7 @@ from typing import Mapping, Sequence
 
 from vdrive_eval.closedloop.metrics import is_success
 from vdrive_eval.closedloop.records import RouteRecord
+from vdrive_eval.closedloop.routes import route_id_sort_key
 from vdrive_eval.errors import input_error
 
 ABILITY_MODES = ("v003", "v004", "strict")
@@ -156,7 +157,7 @@ def compute_abilities(
         unavailable["traffic_sign_pct"] = NO_THRESHOLDS_REASON.format(mode=mode)
     else:
         needs = [r for r, ok in ts_routes if mode == "v003" or not ok]
-        missing = sorted({r.xml_id for r in needs if r.xml_id not in junction_thresholds}, key=_id_key)
+        missing = sorted({r.xml_id for r in needs if r.xml_id not in junction_thresholds}, key=route_id_sort_key)
         if missing:
             raise input_error(
                 f"no junction threshold for Traffic Signs route(s) {', '.join(missing)} "
@@ -183,7 +184,3 @@ def compute_abilities(
     ordered["mean_pct"] = values["mean_pct"]
     ordered["traffic_sign_strict_pct"] = values["traffic_sign_strict_pct"]
     return {"abilities": ordered, "counts": counts, "unavailable": unavailable}
-
-
-def _id_key(rid: str):
-    return (0, int(rid)) if rid.isdigit() else (1, rid)

@@ -31,7 +31,7 @@ from vdrive_eval.closedloop.metrics import (
     success_rate_pct,
 )
 from vdrive_eval.closedloop.records import INFRACTION_KINDS, RouteRecord
-from vdrive_eval.closedloop.routes import RouteInfo, read_junction_thresholds, read_route_file
+from vdrive_eval.closedloop.routes import RouteInfo, read_junction_thresholds, read_route_file, route_id_sort_key
 from vdrive_eval.errors import input_error
 
 FORMAT_NAME = "vdrive-eval/closedloop-metrics"
@@ -70,10 +70,6 @@ def default_method_name(paths: Sequence[str | os.PathLike]) -> str:
     if len(parents) == 1:
         return next(iter(parents)).name or "results"
     return "results"
-
-
-def _id_key(rid: str):
-    return (0, int(rid)) if rid.isdigit() else (1, rid)
 
 
 def load_closedloop(
@@ -149,7 +145,7 @@ def load_closedloop(
                     f"{r.source}: route {r.route_id}: scenario_name {r.scenario_name!r} disagrees with the route "
                     f"file's type {stype!r}; the route file's type is used"
                 )
-        missing = sorted((rid for rid in route_info if rid not in by_xml), key=_id_key)
+        missing = sorted((rid for rid in route_info if rid not in by_xml), key=route_id_sort_key)
         if missing:
             warnings.append(
                 f"{len(missing)} route(s) of the route file have no record (they count 0 in Driving Score and "
@@ -320,7 +316,7 @@ def per_route_rows(run: ClosedLoopRun, include_missing: bool = True) -> list[dic
     route has status ``"missing"`` and None for every measured column.
     """
     rows = []
-    for r in sorted(run.records, key=lambda r: _id_key(r.xml_id)):
+    for r in sorted(run.records, key=lambda r: route_id_sort_key(r.xml_id)):
         stype = run.route_types[r.route_id]
         town = r.town_name
         if town is None and run.routes is not None:

@@ -66,6 +66,11 @@ def read_route_file(path: str | os.PathLike) -> dict[str, RouteInfo]:
     return routes
 
 
+def route_id_sort_key(rid: str) -> tuple:
+    """Sort numeric XML route ids numerically, others after them by name."""
+    return (0, int(rid)) if rid.isdigit() else (1, rid)
+
+
 def normalise_route_key(key: str, file: object = None) -> str:
     """Accept ``"2204"`` or ``"RouteScenario_2204_rep0"`` and return the XML id ``"2204"``."""
     key = key.strip()

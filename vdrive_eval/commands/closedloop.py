@@ -26,12 +26,12 @@ def _progress_bar():
 
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   console=console, transient=True) as bar:
-        tasks: dict[int, int] = {}
+        current: list[int] = []
 
         def update(done: int, total: int, what: str) -> None:
-            if total not in tasks or bar.tasks[tasks[total]].completed >= total:
-                tasks[total] = bar.add_task("reading results", total=total)
-            bar.update(tasks[total], completed=done, description=f"reading {what[-40:]}")
+            if done == 1 or not current:  # a new stage (result files, then metric_info files) starts at 1
+                current[:] = [bar.add_task("reading", total=total)]
+            bar.update(current[0], completed=done, description=f"reading ...{what[-40:]}")
 
         yield update
 
