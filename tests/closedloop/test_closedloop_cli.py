@@ -70,7 +70,7 @@ def test_text_formats_say_unavailable_never_zero(files, fmt):
         assert row["comfortness"] == "" and row["traffic_sign_pct"] == "" and float(row["driving_score"]) == 50.0
     else:
         assert "n/a" in r.stdout and "Driving Score" in r.stdout and "50.00" in r.stdout
-        assert "no evaluated route has a Traffic_Signs scenario type" in r.stdout
+        assert "no evaluated route has a scenario type of ability Traffic_Signs" in r.stdout
 
 
 @pytest.mark.parametrize(

@@ -141,7 +141,7 @@ def compute_abilities(
     for key in ABILITIES:
         values[f"{key}_pct"] = _pct(counts[key]["success"], counts[key]["total"])
         if values[f"{key}_pct"] is None:
-            unavailable[f"{key}_pct"] = f"no evaluated route has a {ABILITIES[key][0]} scenario type"
+            unavailable[f"{key}_pct"] = f"no evaluated route has a scenario type of ability {ABILITIES[key][0]}"
 
     ts = counts["traffic_sign"]
     strict_success, n_ts = ts["success"], ts["total"]
