@@ -98,3 +98,26 @@ def test_packaged_configs_load():
     for name in pipeline.NAMED_CONFIGS:
         cfg = pipeline.load_config(name)
         assert cfg["name"] == name and set(cfg) == set(pipeline.DEFAULTS)
+
+
+@pytest.mark.slow
+def test_torchrun_two_cpu_processes_train_data_parallel(tmp_path):
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    torchrun = Path(sys.executable).with_name("torchrun")
+    cli = Path(sys.executable).with_name("vdrive-eval")
+    if not torchrun.exists() or not cli.exists() or shutil.which("true") is None:
+        pytest.skip("torchrun or the vdrive-eval script is not installed beside this Python")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    out = tmp_path / "ddp"
+    proc = subprocess.run([str(torchrun), "--nproc_per_node", "2", "--master_port", "29561", str(cli), "train",
+                           "--config", "tiny", "--data", DATA, "--out", str(out), "--device", "cpu", "--quiet"],
+                          capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.count("trained config tiny") == 1  # only rank 0 reports
+    preds = pipeline.predict_split(out, random_model_data(6, seed=1))
+    assert len(preds) == 6

@@ -31,6 +31,8 @@ def train(config: str, data_dir: str, out_dir: str, device: str, quiet: bool) ->
 
     summary = train_command(config, data_dir, out_dir, device=device, progress=not quiet,
                             log=None if quiet else click.echo)
+    if not summary["is_main"]:
+        return
     stages = ", ".join(f"{k} {v}" for k, v in summary["stages"].items())
     click.echo(f"trained config {summary['config']} on {summary['train_samples']} samples into "
                f"{summary['run_dir']} ({stages})")

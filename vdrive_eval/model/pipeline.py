@@ -637,8 +637,8 @@ def _build_models(cfg: dict, run: RunDir, image_shape, horizon: int, device, upt
 def train(cfg: dict, data: ModelData, run_dir: str | os.PathLike, device: str = "auto",
           progress: bool = True, log: Callable[[str], None] | None = None) -> dict:
     """Train (or resume) every stage of the pipeline on ``data``; returns a summary dict."""
-    log = log or (lambda msg: None)
     rt = Runtime(device)
+    log = log if (log is not None and rt.is_main) else (lambda msg: None)
     run = RunDir(run_dir)
     if len(data) == 0:
         raise input_error("the training split has no samples")
@@ -652,7 +652,8 @@ def train(cfg: dict, data: ModelData, run_dir: str | os.PathLike, device: str = 
         write_json_atomic(run.path / "data.json", {"image_shape": list(data.image_shape), "horizon": data.horizon,
                                                    "train_samples": len(data)})
     models = Models(cfg)
-    summary: dict[str, Any] = {"run_dir": str(run.path), "train_samples": len(data), "stages": {}}
+    summary: dict[str, Any] = {"run_dir": str(run.path), "train_samples": len(data), "stages": {},
+                               "is_main": rt.is_main, "world_size": rt.world}
     table = None
     with _progress(progress and rt.is_main) as prog:
         for i, stage in enumerate(STAGES):
@@ -684,6 +685,7 @@ def train(cfg: dict, data: ModelData, run_dir: str | os.PathLike, device: str = 
             if stage == "tokenizer":
                 payload, rows, models.tokenizer = _stage_tokenizer(cfg, data, rt, run, prog)
                 models.tokenizer.to(rt.device)
+                rt.broadcast(models.tokenizer)  # identical on CPU; CUDA kernels may differ across ranks
                 summary["tokenizer"] = payload["metrics"]
             elif stage == "vla_pretrain":
                 payload, rows, models.vla = _stage_vla_pretrain(cfg, data, rt, run, prog, models, seed)
