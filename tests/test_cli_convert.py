@@ -20,7 +20,7 @@ AHEAD_10 = [[0.0, 10.0]] * 6
 @pytest.fixture
 def files(tmp_path):
     gpt = tmp_path / "gpt.pkl"
-    gpt.write_bytes(pickle.dumps({TOK_A: np.array(AHEAD_10), TOK_B: np.array([[1.0, 0.0]] * 6)}))
+    gpt.write_bytes(pickle.dumps({TOK_A: np.array(AHEAD_10), TOK_B: np.array([[0.0, 5.0]] * 6)}))
     gt = tmp_path / "gt.json"
     gt.write_text(json.dumps({"format": "vdrive-eval/groundtruth", "samples": [
         {"token": TOK_A, "lidar_to_ego": {"x": 0.985793, "y": 0.0, "yaw": -math.pi / 2}},
@@ -61,8 +61,10 @@ def test_convert_to_ego_with_gt(files):
     data = json.loads(out.read_text())
     assert data["frame"] == "ego" and data["method"] == "mine"
     assert data["source"]["frame"] == "lidar_top"
-    np.testing.assert_allclose(data["predictions"][TOK_A]["trajectory"], [[10.985793, 0.0]] * 6, atol=1e-12)
-    np.testing.assert_allclose(data["predictions"][TOK_B]["trajectory"], [[0.985793, -1.0]] * 6, atol=1e-12)
+    # the lidar origin 10 m (5 m) ahead, facing forward: the rear axle is 10 m (5 m) ahead
+    np.testing.assert_allclose(data["predictions"][TOK_A]["trajectory"], [[10.0, 0.0]] * 6, atol=1e-12)
+    np.testing.assert_allclose(data["predictions"][TOK_B]["trajectory"], [[5.0, 0.0]] * 6, atol=1e-12)
+    np.testing.assert_allclose(data["predictions"][TOK_B]["heading"], [0.0] * 6, atol=1e-12)
 
 
 def test_frame_lidar_top_with_gt_keeps_frame(files):

@@ -10,8 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import shared_path
+from tests.conftest import shared_path
 from vdrive_eval.errors import InputError
+from vdrive_eval.frames import convert_points
 from vdrive_eval.io.adapters import convert_frame
 from vdrive_eval.io.files import read_json
 
@@ -25,7 +26,7 @@ def preds(frame, trajs, headings=None):
            "source": {"format": "vad", "frame": "lidar_top", "file": "r.pkl"}, "predictions": {}}
     for i, (tok, traj) in enumerate(trajs.items()):
         out["predictions"][tok] = {"trajectory": traj}
-        if headings is not None:
+        if headings is not None and headings[i] is not None:
             out["predictions"][tok]["heading"] = headings[i]
     return out
 
@@ -39,31 +40,41 @@ GT = gt_of(**{TOK_A: NUSC_L2E, TOK_B: {"x": 1.0, "y": 2.0, "yaw": 0.0}})
 
 
 def test_golden_lidar_to_ego():
-    # lidar (0, 10) is 10 m ahead of the sensor, which sits 0.985793 m ahead of the rear axle
-    p = preds("lidar_top", {TOK_A: [[0.0, 10.0]] * 6, TOK_B: [[3.0, -1.0]] * 6})
+    # lidar (0, 10): the LIDAR_TOP origin 10 m ahead of where it is now. In the current ego frame
+    # that point is (10.985793, 0) (the sensor sits 0.985793 m ahead of the rear axle); an ego
+    # trajectory follows the rear axle, 0.985793 m behind the sensor when heading straight: (10, 0).
+    assert convert_points([0.0, 10.0], "lidar_top", "ego", NUSC_L2E) == pytest.approx([10.985793, 0.0])
+    p = preds("lidar_top", {TOK_A: [[0.0, 10.0]] * 6, TOK_B: [[3.0, -1.0]] * 6},
+              headings=[None, [0.0] * 6])
     out = convert_frame(p, "ego", GT)
     assert out["frame"] == "ego"
-    np.testing.assert_allclose(out["predictions"][TOK_A]["trajectory"], [[10.985793, 0.0]] * 6, atol=1e-12)
-    # yaw 0, translation (1, 2): a pure shift
-    np.testing.assert_allclose(out["predictions"][TOK_B]["trajectory"], [[4.0, 1.0]] * 6, atol=1e-12)
-    assert out["source"] == p["source"]  # still says where it came from
+    np.testing.assert_allclose(out["predictions"][TOK_A]["trajectory"], [[10.0, 0.0]] * 6, atol=1e-12)
+    np.testing.assert_allclose(out["predictions"][TOK_A]["heading"], [0.0] * 6, atol=1e-12)
+    # yaw 0, lidar at (1, 2) in the body, heading 0: axes shift by (1, 2), the point back by (1, 2)
+    np.testing.assert_allclose(out["predictions"][TOK_B]["trajectory"], [[3.0, -1.0]] * 6, atol=1e-12)
+    assert {k: out["source"][k] for k in ("format", "frame", "file")} == p["source"]
+    assert "derived for 1 prediction(s)" in out["source"]["heading"]
 
 
-def test_golden_lidar_right_is_ego_minus_y():
-    out = convert_frame(preds("lidar_top", {TOK_A: [[3.0, 0.0]] * 6}), "ego", GT)
-    np.testing.assert_allclose(out["predictions"][TOK_A]["trajectory"], [[0.985793, -3.0]] * 6, atol=1e-12)
+@pytest.mark.parametrize(
+    "lidar_xy, lidar_heading, ego_xy, ego_heading",
+    [([3.0, 0.0], math.pi / 2, [0.0, -3.0], 0.0),  # 3 m to the right, facing forward
+     ([0.0, 10.0], math.pi, [10.985793, -0.985793], math.pi / 2),  # sensor 10 m ahead, facing left
+     ([0.0, 0.0], 0.0, [0.985793, 0.985793], -math.pi / 2)],  # turned on the spot to face right
+    ids=["right-forward", "ahead-facing-left", "spot-facing-right"],
+)
+def test_golden_given_heading(lidar_xy, lidar_heading, ego_xy, ego_heading):
+    p = preds("lidar_top", {TOK_A: [lidar_xy] * 6}, headings=[[lidar_heading] * 6])
+    out = convert_frame(p, "ego", GT)["predictions"][TOK_A]
+    np.testing.assert_allclose(out["trajectory"], [ego_xy] * 6, atol=1e-12)
+    np.testing.assert_allclose(out["heading"], [ego_heading] * 6, atol=1e-12)
+    assert "heading" not in convert_frame(p, "ego", GT)["source"]  # nothing derived
 
 
 def test_golden_ego_to_lidar():
-    out = convert_frame(preds("ego", {TOK_A: [[10.985793, 0.0]] * 6}), "lidar_top", GT)
+    out = convert_frame(preds("ego", {TOK_A: [[10.0, 0.0]] * 6}), "lidar_top", GT)
     np.testing.assert_allclose(out["predictions"][TOK_A]["trajectory"], [[0.0, 10.0]] * 6, atol=1e-12)
-
-
-def test_heading_converted():
-    # straight ahead is pi/2 in lidar_top and 0 in ego
-    p = preds("lidar_top", {TOK_A: [[0.0, 1.0]] * 6}, headings=[[math.pi / 2] * 6])
-    out = convert_frame(p, "ego", GT)
-    np.testing.assert_allclose(out["predictions"][TOK_A]["heading"], [0.0] * 6, atol=1e-12)
+    np.testing.assert_allclose(out["predictions"][TOK_A]["heading"], [math.pi / 2] * 6, atol=1e-12)
 
 
 def test_input_not_modified():
@@ -95,21 +106,42 @@ def test_gt_without_lidar_to_ego():
         convert_frame(preds("lidar_top", {TOK_A: [[0.0, 1.0]] * 6}), "ego", {"samples": [{"token": TOK_A}]})
 
 
+def se2(x: float, y: float, yaw: float) -> np.ndarray:
+    c, s_ = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s_, x], [s_, c, y], [0.0, 0.0, 1.0]])
+
+
+def rear_axle_by_matrices(p_lidar, heading_lidar, l2e):
+    """Independent reference: the future ego pose as lidar_to_ego @ future-lidar pose @ inverse(lidar_to_ego).
+
+    The future LIDAR_TOP pose in the current lidar frame has translation ``p_lidar`` and the
+    vehicle's rotation since now, which is ``heading_lidar + yaw`` (its heading in the ego frame).
+    """
+    E = se2(l2e["x"], l2e["y"], l2e["yaw"])
+    rot = heading_lidar + l2e["yaw"]
+    M = E @ se2(p_lidar[0], p_lidar[1], rot) @ np.linalg.inv(E)
+    return M[:2, 2], math.atan2(M[1, 0], M[0, 0])
+
+
 finite = st.floats(-100, 100, allow_nan=False)
+angle = st.floats(-math.pi, math.pi)
 
 
 @settings(max_examples=50, deadline=None)
-@given(st.lists(st.tuples(finite, finite), min_size=6, max_size=6), finite, finite, st.floats(-math.pi, math.pi))
-def test_round_trip_and_distances_preserved(points, tx, ty, yaw):
-    gt = gt_of(**{TOK_A: {"x": tx, "y": ty, "yaw": yaw}})
-    p = preds("lidar_top", {TOK_A: [list(xy) for xy in points]})
-    ego = convert_frame(p, "ego", gt)
-    back = convert_frame(ego, "lidar_top", gt)
-    np.testing.assert_allclose(back["predictions"][TOK_A]["trajectory"], points, atol=1e-9)
-    # a rigid transform keeps the distances between waypoints (what L2 between two files measures)
-    a, b = np.array(points), np.array(ego["predictions"][TOK_A]["trajectory"])
-    np.testing.assert_allclose(np.linalg.norm(np.diff(a, axis=0), axis=1),
-                               np.linalg.norm(np.diff(b, axis=0), axis=1), atol=1e-9)
+@given(st.lists(st.tuples(finite, finite, angle), min_size=6, max_size=6),
+       st.floats(-3, 3), st.floats(-3, 3), angle)
+def test_matches_matrix_composition_and_round_trips(rows, tx, ty, yaw):
+    l2e = {"x": tx, "y": ty, "yaw": yaw}
+    gt = gt_of(**{TOK_A: l2e})
+    p = preds("lidar_top", {TOK_A: [[x, y] for x, y, _ in rows]}, headings=[[h for *_, h in rows]])
+    ego = convert_frame(p, "ego", gt)["predictions"][TOK_A]
+    for (x, y, h), got_xy, got_h in zip(rows, ego["trajectory"], ego["heading"]):
+        want_xy, want_h = rear_axle_by_matrices((x, y), h, l2e)
+        np.testing.assert_allclose(got_xy, want_xy, atol=1e-9)
+        assert math.remainder(got_h - want_h, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
+    back = convert_frame(convert_frame(p, "ego", gt), "lidar_top", gt)["predictions"][TOK_A]
+    np.testing.assert_allclose(back["trajectory"], [[x, y] for x, y, _ in rows], atol=1e-9)
+    np.testing.assert_allclose(back["heading"], [h for *_, h in rows], atol=1e-9)
 
 
 def test_reference_predictions_round_trip():
@@ -117,11 +149,10 @@ def test_reference_predictions_round_trip():
     p = read_json(shared_path("data", "openloop-reference", "preds.json"))
     ego = convert_frame(p, "ego", gt)
     back = convert_frame(ego, "lidar_top", gt)
+    l2e = {s["token"]: s["lidar_to_ego"] for s in gt["samples"]}
     for tok, pred in p["predictions"].items():
         np.testing.assert_allclose(back["predictions"][tok]["trajectory"], pred["trajectory"], atol=1e-9)
-    # cross-check the first sample by hand: ego = (y_lidar + 0.985793, -x_lidar) for yaw -pi/2
-    tok, pred = next(iter(p["predictions"].items()))
-    sample = next(s for s in gt["samples"] if s["token"] == tok)
-    assert sample["lidar_to_ego"] == {"x": 0.985793, "y": 0.0, "yaw": -math.pi / 2}
-    expected = [[y + 0.985793, -x] for x, y in pred["trajectory"]]
-    np.testing.assert_allclose(ego["predictions"][tok]["trajectory"], expected, atol=1e-9)
+        # cross-check against the matrix composition with the recorded (derived) heading
+        lidar_heading = np.array(ego["predictions"][tok]["heading"]) - l2e[tok]["yaw"]
+        for xy, h, got in zip(pred["trajectory"], lidar_heading, ego["predictions"][tok]["trajectory"]):
+            np.testing.assert_allclose(got, rear_axle_by_matrices(xy, h, l2e[tok])[0], atol=1e-9)

@@ -28,11 +28,14 @@ import os
 from pathlib import Path
 from typing import Any, Mapping
 
+import numpy as np
+
 from vdrive_eval.errors import InputError, input_error
-from vdrive_eval.frames import convert_headings, convert_points
+from vdrive_eval.frames import convert_trajectories, forward_heading
 from vdrive_eval.io.adapters import gpt_driver, opendrivevla, uniad, vad
 from vdrive_eval.io.adapters._common import PREDICTIONS_FORMAT, canonical, describe, load_container, xy_list
 from vdrive_eval.io.files import read_json, write_json_atomic
+from vdrive_eval.metrics.collision import headings_from_displacement
 from vdrive_eval.types import FRAMES, Frame
 
 _ADAPTERS = {module.NAME: module for module in (uniad, vad, opendrivevla, gpt_driver)}
@@ -92,12 +95,21 @@ def _lidar_to_ego_by_token(gt: Mapping[str, Any]) -> dict[str, Mapping[str, floa
     return out
 
 
+#: displacements shorter than this keep the previous heading when a trajectory without headings
+#: changes frames; the same value as the evaluator's alignment (vdrive_eval.io.predictions.align).
+HEADING_MIN_STEP_M = 0.2
+
+
 def convert_frame(pred_dict: Mapping[str, Any], target_frame: Frame | str, gt: Mapping[str, Any] | None) -> dict:
     """A copy of ``pred_dict`` with every trajectory (and heading) in ``target_frame``.
 
     ``gt`` is the parsed ground-truth JSON dict; each sample's ``lidar_to_ego`` converts that
-    sample's prediction. The input is not modified; ``source`` keeps the original frame. A token
-    missing from ``gt`` is an InputError; with equal frames ``gt`` is not needed.
+    sample's prediction with :func:`vdrive_eval.frames.convert_trajectories`, exactly as the
+    evaluator does: the axes change and the tracked point moves between the LIDAR_TOP origin
+    (``lidar_top``) and the rear axle (``ego``) along each waypoint's heading (the prediction's
+    own, else the heading of its displacement, which is then written to the output and noted in
+    ``source["heading"]``). The input is not modified; ``source`` keeps the original frame. A token missing from ``gt`` is an InputError; with equal frames ``gt`` is not
+    needed.
     """
     src, dst = Frame(pred_dict["frame"]), Frame(target_frame)
     out = copy.deepcopy(dict(pred_dict))
@@ -107,15 +119,29 @@ def convert_frame(pred_dict: Mapping[str, Any], target_frame: Frame | str, gt: M
         raise input_error(f"converting predictions from {src.value} to {dst.value} needs the ground truth "
                           "(each sample's lidar_to_ego); pass --gt")
     transforms = _lidar_to_ego_by_token(gt)
+    derived = 0
     for tok, pred in out["predictions"].items():
         if tok not in transforms:
             raise input_error(f"is not in the ground truth ({len(transforms)} samples), so its frame "
                               "cannot be converted", record=f"prediction '{tok}'")
         l2e = transforms[tok]
-        pred["trajectory"] = xy_list(convert_points(pred["trajectory"], src, dst, l2e))
+        xy = np.asarray(pred["trajectory"], dtype=np.float64)[None]
         if "heading" in pred:
-            pred["heading"] = [float(h) for h in convert_headings(pred["heading"], src, dst, l2e)]
+            heading = np.asarray(pred["heading"], dtype=np.float64)[None]
+        else:
+            heading = headings_from_displacement(xy, forward_heading(src), HEADING_MIN_STEP_M)
+            derived += 1
+        params = np.array([[float(l2e["x"]), float(l2e["y"]), float(l2e["yaw"])]])
+        new_xy, new_heading = convert_trajectories(xy, heading, src, dst, params)
+        pred["trajectory"] = xy_list(new_xy[0])
+        # the heading that moved the tracked point is written out, so that converting back (as
+        # the evaluator does) is the exact inverse and no second, different estimate is made
+        pred["heading"] = [float(h) for h in new_heading[0]]
     out["frame"] = dst.value
+    if derived:
+        source = out.setdefault("source", {})
+        source["heading"] = (f"derived for {derived} prediction(s) from the displacement in {src.value} "
+                             f"(steps under {HEADING_MIN_STEP_M} m keep the previous heading)")
     return out
 
 
