@@ -121,3 +121,17 @@ def test_torchrun_two_cpu_processes_train_data_parallel(tmp_path):
     assert proc.stdout.count("trained config tiny") == 1  # only rank 0 reports
     preds = pipeline.predict_split(out, random_model_data(6, seed=1))
     assert len(preds) == 6
+
+
+@pytest.mark.parametrize("overrides", [
+    {"vla": {"ego_status": True}},
+    {"refine": {"kind": "none"}, "finetune": {"enabled": False}, "policy": {"model": {"omega_q": 0.0}}},
+    {"data": {"use_risky": False}, "refine": {"kind": "lstm"}},
+], ids=["ego-status", "no-refine-no-dpo-bc-only", "no-risky-lstm"])
+def test_ablation_variants_train_and_predict(tmp_path, overrides):
+    cfg = pipeline.load_config("tiny", overrides)
+    summary = pipeline.train(cfg, random_model_data(32), tmp_path / "run", device="cpu", progress=False)
+    if overrides.get("finetune") == {"enabled": False} or overrides.get("data") == {"use_risky": False}:
+        assert summary["stages"]["vla_finetune"].startswith(("disabled", "no risky"))
+    preds = pipeline.predict_split(tmp_path / "run", random_model_data(6, seed=1))
+    assert len(preds) == 6

@@ -13,6 +13,8 @@ already resolved (the paper's ``VLA(I^{t-1}, u^{t-1}, n^{t-1}) -> (z^t, u^t, n^t
   ``left, right, straight``), ``trajectory[i]`` [T, 2] and ``heading[i]`` [T] (ego frame of sample i);
 * the future observation: ``next_index[i]``, the next sample of the same scene (-1 on a scene's last
   sample, where the sample's own image stands in);
+* ``ego_status[i]`` = (speed, acceleration, yaw rate) now; the paper's VLA does not see it, the
+  ``vla.ego_status`` config switch feeds it as an extra token (an extension);
 * the risky counterfactual (rejected side of the preference data): ``risky_image``, ``risky_seg``,
   ``risky_trajectory``, ``risky_action``, ``has_risky`` [N] bool.
 
@@ -51,6 +53,7 @@ class ModelData:
     risky_trajectory: np.ndarray  # [N, T, 2]
     risky_action: np.ndarray      # [N, 3]
     has_risky: np.ndarray         # [N] bool
+    ego_status: np.ndarray        # [N, 3] speed m/s, acceleration m/s^2, yaw rate rad/s (current)
     extras: dict = field(default_factory=dict)  # whatever the reward function needs (masks, cameras, agents)
 
     def __len__(self) -> int:
@@ -123,7 +126,8 @@ def random_model_data(n: int = 24, image_hw: tuple[int, int] = (32, 64), horizon
         prev_action=action[prev], prev_command=_one_hot(command[prev]), action=action, command=command,
         trajectory=traj.astype(np.float32), heading=heading.astype(np.float32), next_index=nxt.astype(np.int64),
         risky_image=np.flip(image, axis=3).copy(), risky_seg=np.flip(seg, axis=3).copy(),
-        risky_trajectory=risky_traj.astype(np.float32), risky_action=risky_action, has_risky=np.ones(n, bool))
+        risky_trajectory=risky_traj.astype(np.float32), risky_action=risky_action, has_risky=np.ones(n, bool),
+        ego_status=np.stack([speed, np.zeros(n, np.float32), steer * 0.1], -1).astype(np.float32))
 
 
 #: reward_fn(data, sample indices [M], trajectories [M, T, 2], actions [M, 3], images [M, C, H, W]) -> [M]

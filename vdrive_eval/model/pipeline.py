@@ -77,7 +77,7 @@ DEFAULTS: dict[str, Any] = {
     "data": {"use_risky": True, "max_train_samples": None},
     "tokenizer": {"steps": 300, "batch_size": 16, "lr": 2e-3,
                   "model": {"hidden": 32, "code_dim": 16, "codebook_size": 64, "n_down": 4, "beta": 0.25}},
-    "vla": {"image_downsample": 2, "patch": 8, "d_model": 64, "layers": 2, "heads": 4, "dropout": 0.0,
+    "vla": {"ego_status": False, "image_downsample": 2, "patch": 8, "d_model": 64, "layers": 2, "heads": 4, "dropout": 0.0,
             "action_bins": 21, "waypoint_bins": 161, "x_range_m": [-2.0, 38.0], "y_range_m": [-10.0, 10.0]},
     "pretrain": {"epochs": 20, "batch_size": 32, "lr": 1e-3, "weight_decay": 0.01},
     "finetune": {"enabled": True, "epochs": 3, "batch_size": 32, "lr": 1e-4, "beta": 0.1, "sft_weight": 1.0},
@@ -326,7 +326,18 @@ def build_vla(cfg: dict, image_shape, n_codes: int, codebook_size: int, horizon:
     c, h, w = image_shape
     f = v["image_downsample"]
     return CompactVLA(_layout(cfg, n_codes, codebook_size, horizon), (c, h // f, w // f), v["patch"],
-                      v["d_model"], v["layers"], v["heads"], v["dropout"])
+                      v["d_model"], v["layers"], v["heads"], v["dropout"],
+                      ego_status_dim=3 if v["ego_status"] else 0)
+
+
+#: scale of (speed m/s, acceleration m/s^2, yaw rate rad/s) before the VLA's ego-status token
+EGO_STATUS_SCALE = (10.0, 3.0, 0.5)
+
+
+def _ego_status(data: ModelData, cfg: dict, device, sl=slice(None)) -> torch.Tensor | None:
+    if not cfg["vla"]["ego_status"]:
+        return None
+    return _tensor(data.ego_status[sl], device) / torch.tensor(EGO_STATUS_SCALE, device=device)
 
 
 @dataclass
@@ -362,7 +373,8 @@ def _vla_predict(vla: CompactVLA, data: ModelData, cfg: dict, device, batch: int
     for s in range(0, len(data), batch):
         sl = slice(s, s + batch)
         outs.append(vla.predict(_downsample(_tensor(data.image[sl], device), f),
-                                _tensor(data.prev_action[sl], device), _tensor(data.prev_command[sl], device)))
+                                _tensor(data.prev_action[sl], device), _tensor(data.prev_command[sl], device),
+                                _ego_status(data, cfg, device, sl)))
     return {k: torch.cat([getattr(o, k) for o in outs]) for k in ("codes", "action", "command", "trajectory")}
 
 
@@ -405,9 +417,15 @@ def _vla_targets(tok, data: ModelData, layout: TokenLayout, device):
 
 
 def _vla_inputs(data: ModelData, cfg: dict, device):
+    """``select(idx) -> (image, prev_action, prev_command, ego_status or None)`` of the samples ``idx``."""
     f = cfg["vla"]["image_downsample"]
-    return (_downsample(_tensor(data.image, device), f), _tensor(data.prev_action, device),
-            _tensor(data.prev_command, device))
+    tensors = (_downsample(_tensor(data.image, device), f), _tensor(data.prev_action, device),
+               _tensor(data.prev_command, device), _ego_status(data, cfg, device))
+
+    def select(idx):
+        return tuple(None if t is None else t[idx] for t in tensors)
+
+    return select
 
 
 def _stage_vla_pretrain(cfg, data, rt, run, progress, models: Models, seed):
@@ -418,7 +436,7 @@ def _stage_vla_pretrain(cfg, data, rt, run, progress, models: Models, seed):
     vla = build_vla(cfg, data.image_shape, grid[0] * grid[1], tok.config.codebook_size, data.horizon).to(device)
     rt.broadcast(vla)
     chosen, _ = _vla_targets(tok, data, vla.layout, device)
-    image, prev_a, prev_c = _vla_inputs(data, cfg, device)
+    select = _vla_inputs(data, cfg, device)
     model = rt.wrap(vla)
     opt = torch.optim.AdamW(vla.parameters(), lr=pcfg["lr"], weight_decay=pcfg["weight_decay"])
     loader = rt.loader(len(data), pcfg["batch_size"], True, seed)
@@ -430,7 +448,7 @@ def _stage_vla_pretrain(cfg, data, rt, run, progress, models: Models, seed):
         rt.set_epoch(loader, epoch)
         for idx in loader:
             idx = idx.to(device)
-            logp = model(image[idx], prev_a[idx], prev_c[idx]).log_softmax(-1)
+            logp = model(*select(idx)).log_softmax(-1)
             loss = -logp.gather(-1, chosen[idx][..., None]).mean()
             opt.zero_grad()
             loss.backward()
@@ -453,7 +471,7 @@ def _stage_vla_finetune(cfg, data, rt, run, progress, models: Models, seed):
         reason = "disabled in the config" if not fcfg["enabled"] else "no risky counterfactual scenes"
         return {"state_dict": vla.state_dict(), "skipped": reason}, [{"step": 0, "note": f"skipped: {reason}"}], vla
     chosen, rejected = _vla_targets(models.tokenizer, data, vla.layout, device)
-    image, prev_a, prev_c = _vla_inputs(data, cfg, device)
+    select = _vla_inputs(data, cfg, device)
     ref = frozen_copy(vla)
     model = rt.wrap(vla)
     opt = torch.optim.AdamW(vla.parameters(), lr=fcfg["lr"], weight_decay=0.0)
@@ -465,7 +483,7 @@ def _stage_vla_finetune(cfg, data, rt, run, progress, models: Models, seed):
         rt.set_epoch(loader, epoch)
         for j in loader:
             idx = usable_t[j.to(device)]
-            inputs = (image[idx], prev_a[idx], prev_c[idx])
+            inputs = select(idx)
             logp = model(*inputs).log_softmax(-1)
             lp_c = logp.gather(-1, chosen[idx][..., None]).squeeze(-1)
             lp_r = logp.gather(-1, rejected[idx][..., None]).squeeze(-1)

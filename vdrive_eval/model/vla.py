@@ -149,7 +149,8 @@ class CompactVLA(nn.Module):
     """Small transformer VLA over image patches, previous action and command (module docstring)."""
 
     def __init__(self, layout: TokenLayout, image_shape: tuple[int, int, int], patch: int = 8,
-                 d_model: int = 64, layers: int = 2, heads: int = 4, dropout: float = 0.0):
+                 d_model: int = 64, layers: int = 2, heads: int = 4, dropout: float = 0.0,
+                 ego_status_dim: int = 0):
         super().__init__()
         c, h, w = image_shape
         if h % patch or w % patch:
@@ -161,6 +162,9 @@ class CompactVLA(nn.Module):
         self.patch_pos = nn.Parameter(torch.randn(n_patches, d_model) * 0.02)
         self.action_in = nn.Linear(3, d_model)
         self.command_in = nn.Linear(3, d_model)
+        # optional extension beyond the paper's inputs: one token for the ego status (speed, ...)
+        self.ego_status_dim = ego_status_dim
+        self.status_in = nn.Linear(ego_status_dim, d_model) if ego_status_dim else None
         self.queries = nn.Parameter(torch.randn(layout.length, d_model) * 0.02)
         layer = nn.TransformerEncoderLayer(d_model, heads, 4 * d_model, dropout, batch_first=True,
                                            norm_first=True)
@@ -169,35 +173,46 @@ class CompactVLA(nn.Module):
         self.head = nn.Linear(d_model, layout.vocab_size)
         self.register_buffer("allowed", layout.allowed_mask(), persistent=False)
 
-    def logits(self, image: torch.Tensor, prev_action: torch.Tensor, prev_command: torch.Tensor) -> torch.Tensor:
-        """Masked logits [B, L, V] (ids outside a slot's range are -inf)."""
+    def logits(self, image: torch.Tensor, prev_action: torch.Tensor, prev_command: torch.Tensor,
+               ego_status: torch.Tensor | None = None) -> torch.Tensor:
+        """Masked logits [B, L, V] (ids outside a slot's range are -inf).
+
+        ``ego_status`` [B, ego_status_dim] is required exactly when the model was built with
+        ``ego_status_dim > 0`` (an extension: the paper's VLA sees no ego status).
+        """
         b = image.shape[0]
         patches = self.patchify(image).flatten(2).transpose(1, 2) + self.patch_pos
-        ego = torch.stack([self.action_in(prev_action), self.command_in(prev_command.float())], dim=1)
+        ego_tokens = [self.action_in(prev_action), self.command_in(prev_command.float())]
+        if self.status_in is not None:
+            if ego_status is None:
+                raise ValueError("this VLA was built with an ego-status input; pass ego_status")
+            ego_tokens.append(self.status_in(ego_status))
+        ego = torch.stack(ego_tokens, dim=1)
         x = torch.cat([patches, ego, self.queries.expand(b, -1, -1)], dim=1)
         h = self.norm(self.encoder(x)[:, -self.layout.length:])
         return self.head(h).masked_fill(~self.allowed, float("-inf"))
 
-    def forward(self, image, prev_action, prev_command) -> torch.Tensor:
+    def forward(self, image, prev_action, prev_command, ego_status=None) -> torch.Tensor:
         """Masked logits [B, L, V] (the call DistributedDataParallel wraps)."""
-        return self.logits(image, prev_action, prev_command)
+        return self.logits(image, prev_action, prev_command, ego_status)
 
-    def token_log_probs(self, image, prev_action, prev_command, tokens: torch.Tensor) -> torch.Tensor:
+    def token_log_probs(self, image, prev_action, prev_command, tokens: torch.Tensor,
+                        ego_status=None) -> torch.Tensor:
         """Log-probability [B, L] of each target token id in ``tokens`` [B, L]."""
-        logp = self.logits(image, prev_action, prev_command).log_softmax(-1)
+        logp = self.logits(image, prev_action, prev_command, ego_status).log_softmax(-1)
         return logp.gather(-1, tokens[..., None]).squeeze(-1)
 
-    def log_likelihood(self, image, prev_action, prev_command, tokens: torch.Tensor) -> torch.Tensor:
+    def log_likelihood(self, image, prev_action, prev_command, tokens: torch.Tensor, ego_status=None) -> torch.Tensor:
         """Sequence log-likelihood [B]: sum of the token log-probs (used by DPO)."""
-        return self.token_log_probs(image, prev_action, prev_command, tokens).sum(-1)
+        return self.token_log_probs(image, prev_action, prev_command, tokens, ego_status).sum(-1)
 
-    def token_loss(self, image, prev_action, prev_command, tokens: torch.Tensor) -> torch.Tensor:
+    def token_loss(self, image, prev_action, prev_command, tokens: torch.Tensor, ego_status=None) -> torch.Tensor:
         """Token-generation pre-training loss: mean cross-entropy over slots and samples."""
-        return -self.token_log_probs(image, prev_action, prev_command, tokens).mean()
+        return -self.token_log_probs(image, prev_action, prev_command, tokens, ego_status).mean()
 
     @torch.no_grad()
-    def predict(self, image, prev_action, prev_command) -> VLAOutput:
-        return self.layout.decode(self.logits(image, prev_action, prev_command))
+    def predict(self, image, prev_action, prev_command, ego_status=None) -> VLAOutput:
+        return self.layout.decode(self.logits(image, prev_action, prev_command, ego_status))
 
 
 def frozen_copy(model: nn.Module) -> nn.Module:
