@@ -9,7 +9,7 @@ import json
 import pytest
 from click.testing import CliRunner
 
-from conftest import shared_path
+from tests.conftest import shared_path
 from vdrive_eval.cli import main
 
 from .factories import raw_record, write_checkpoint, write_routes

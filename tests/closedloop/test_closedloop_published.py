@@ -13,7 +13,7 @@ import json
 
 import pytest
 
-from conftest import shared_path
+from tests.conftest import shared_path
 from vdrive_eval.closedloop.evaluate import evaluate_closedloop
 
 from .factories import write_checkpoint

@@ -145,6 +145,69 @@ def _vec(value: Any, n: int, file: str, record: str, field: str) -> list[float]:
     return [_num(v, file, record, field) for v in value]
 
 
+_NAN3 = [math.nan, math.nan, math.nan]
+
+
+def _agents_fast(agents: list, T: int):
+    """Vectorised parse of one sample's agents; None when anything needs the checked path."""
+    try:
+        if not all(type(a) is dict for a in agents):
+            return None
+        cats = [a["category"] for a in agents]
+        insts = [str(a.get("instance", "")) for a in agents]
+        # dtype inferred, not forced: strings must not be converted to numbers silently
+        sizes = np.array([(a["length_m"], a["width_m"]) for a in agents]).reshape(-1, 2)
+        pres_raw = [a["present"] for a in agents]
+        fut_raw = [a["future"] for a in agents]
+        pres = np.array([_NAN3 if p is None else p for p in pres_raw]).reshape(-1, 3)
+        futs = np.array([[_NAN3 if r is None else r for r in fr] for fr in fut_raw])
+        if agents and any(arr.dtype.kind not in "fi" for arr in (sizes, pres, futs)):
+            return None
+        sizes, pres, futs = (arr.astype(np.float64) for arr in (sizes, pres, futs))
+    except (KeyError, TypeError, ValueError):
+        return None
+    if futs.size == 0:
+        futs = futs.reshape(0, T, 3)
+    n = len(agents)
+    if (futs.shape != (n, T, 3) or not all(type(c) is str for c in cats) or not (sizes > 0).all()
+            or not np.isfinite(sizes).all()):
+        return None
+    null_f = np.array([[r is None for r in fr] for fr in fut_raw], dtype=bool).reshape(n, T)
+    null_p = np.array([p is None for p in pres_raw], dtype=bool)
+    if np.isnan(futs[~null_f]).any() or np.isinf(futs).any() or np.isnan(pres[~null_p]).any() or np.isinf(pres).any():
+        return None
+    return cats, insts, sizes, pres, futs
+
+
+def _agents_checked(agents: list, T: int, f: str, rec: str):
+    """Field-by-field parse of one sample's agents, raising InputError at the first problem."""
+    cats, insts, sizes, pres_l, fut_l = [], [], [], [], []
+    for j, a in enumerate(agents):
+        arec = f"{rec}: agent #{j}"
+        if not isinstance(a, dict):
+            raise input_error("expected an object", f, arec)
+        cat = a.get("category")
+        if not isinstance(cat, str):
+            raise input_error("expected a category name", f, arec, "category")
+        size = (_num(a.get("length_m"), f, arec, "length_m"), _num(a.get("width_m"), f, arec, "width_m"))
+        if size[0] <= 0 or size[1] <= 0:
+            raise input_error(f"box size {size} must be positive", f, arec, "length_m")
+        pres = a.get("present")
+        pres_v = _NAN3 if pres is None else _vec(pres, 3, f, arec, "present")
+        af = a.get("future")
+        if not isinstance(af, list) or len(af) != T:
+            raise input_error(f"expected {T} entries ([x, y, yaw] or null)", f, arec, "future")
+        fut_v = [_NAN3 if r is None else _vec(r, 3, f, arec, f"future[{t}]") for t, r in enumerate(af)]
+        cats.append(cat)
+        insts.append(str(a.get("instance", "")))
+        sizes.append(size)
+        pres_l.append(pres_v)
+        fut_l.append(fut_v)
+    n = len(agents)
+    return (cats, insts, np.array(sizes, dtype=np.float64).reshape(n, 2),
+            np.array(pres_l, dtype=np.float64).reshape(n, 3), np.array(fut_l, dtype=np.float64).reshape(n, T, 3))
+
+
 def groundtruth_from_dict(raw: Any, source: str = "<ground truth>") -> GroundTruth:
     """Validate a parsed ground-truth JSON object and build its array form."""
     f = source
@@ -215,45 +278,85 @@ def groundtruth_from_dict(raw: Any, source: str = "<ground truth>") -> GroundTru
         agents = s.get("agents", [])
         if not isinstance(agents, list):
             raise input_error("expected a list", f, rec, "agents")
-        for j, a in enumerate(agents):
-            arec = f"{rec}: agent #{j}"
-            if not isinstance(a, dict):
-                raise input_error("expected an object", f, arec)
-            cat = a.get("category")
-            if not isinstance(cat, str):
-                raise input_error("expected a category name", f, arec, "category")
-            size = (_num(a.get("length_m"), f, arec, "length_m"), _num(a.get("width_m"), f, arec, "width_m"))
-            if size[0] <= 0 or size[1] <= 0:
-                raise input_error(f"box size {size} must be positive", f, arec, "length_m")
-            pres = a.get("present")
-            pres_v = [math.nan] * 3 if pres is None else _vec(pres, 3, f, arec, "present")
-            af = a.get("future")
-            if not isinstance(af, list) or len(af) != T:
-                raise input_error(f"expected {T} entries ([x, y, yaw] or null)", f, arec, "future")
-            fut_v = [[math.nan] * 3 if r is None else _vec(r, 3, f, arec, f"future[{t}]") for t, r in enumerate(af)]
-            a_sample.append(i)
-            a_cat.append(cat)
-            a_inst.append(str(a.get("instance", "")))
-            a_size.append(size)
-            a_pres.append(pres_v)
-            a_fut.append(fut_v)
+        parsed = _agents_fast(agents, T)
+        if parsed is None:  # something is off: the slow path names the agent and field
+            parsed = _agents_checked(agents, T, f, rec)
+        cats, insts, sizes, pres, futs = parsed
+        a_sample.append(np.full(len(cats), i, dtype=np.int64))
+        a_cat += cats
+        a_inst += insts
+        a_size.append(sizes)
+        a_pres.append(pres)
+        a_fut.append(futs)
+    a_sample = np.concatenate(a_sample) if a_sample else np.zeros(0, dtype=np.int64)
     m = len(a_sample)
     return GroundTruth(
         source=f, frame=frame, dt_s=dt, horizon=T, ego_length_m=ego_len, ego_width_m=ego_wid,
         footprint_offset_m=np.full(n, ego_off), tokens=np.array(tokens, dtype=object), scenes=np.array(scenes, dtype=object),
         commands=np.array(commands, dtype=object), timestamps_us=np.array(stamps, dtype=np.int64),
         lidar_to_ego=l2e, ego_future=fut, ego_future_valid=valid,
-        agent_sample=np.array(a_sample, dtype=np.int64), agent_category=np.array(a_cat, dtype=object),
+        agent_sample=a_sample, agent_category=np.array(a_cat, dtype=object),
         agent_instance=np.array(a_inst, dtype=object),
-        agent_size=np.array(a_size, dtype=np.float64).reshape(m, 2),
-        agent_present=np.array(a_pres, dtype=np.float64).reshape(m, 3),
-        agent_future=np.array(a_fut, dtype=np.float64).reshape(m, T, 3),
+        agent_size=np.concatenate(a_size).reshape(m, 2) if m else np.zeros((0, 2)),
+        agent_present=np.concatenate(a_pres).reshape(m, 3) if m else np.zeros((0, 3)),
+        agent_future=np.concatenate(a_fut).reshape(m, T, 3) if m else np.zeros((0, T, 3)),
         samples=tuple(samples),
     )
 
 
+_ARRAYS = ("tokens", "scenes", "commands", "timestamps_us", "lidar_to_ego", "ego_future", "ego_future_valid",
+           "footprint_offset_m", "agent_sample", "agent_category", "agent_instance", "agent_size",
+           "agent_present", "agent_future")
+
+
+def save_groundtruth_npz(gt: GroundTruth, path: str | Path) -> Path:
+    """Write the compact binary form (``.npz``) of a validated ground truth, atomically.
+
+    It holds the arrays plus the sample records without their agents (JSON), and loads an order of
+    magnitude faster than the JSON interchange file.
+    """
+    import io  # noqa: PLC0415
+    import json  # noqa: PLC0415
+
+    from vdrive_eval.io.files import write_bytes_atomic  # noqa: PLC0415
+
+    header = {"format": GT_FORMAT + "+npz", "version": GT_VERSION, "frame": gt.frame, "dt_s": gt.dt_s,
+              "horizon": gt.horizon, "ego_length_m": gt.ego_length_m, "ego_width_m": gt.ego_width_m}
+    records = [{k: v for k, v in s.items() if k != "agents"} for s in gt.samples]
+    arrays = {k: np.asarray(getattr(gt, k)) for k in _ARRAYS}
+    for k in ("tokens", "scenes", "commands", "agent_category", "agent_instance"):
+        arrays[k] = arrays[k].astype(str)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, header=np.array(json.dumps(header)), records=np.array(json.dumps(records)), **arrays)
+    return write_bytes_atomic(path, buf.getvalue())
+
+
+def _load_npz(path: Path) -> GroundTruth:
+    import json  # noqa: PLC0415
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            header = json.loads(str(z["header"]))
+            records = json.loads(str(z["records"]))
+            arrays = {k: z[k] for k in _ARRAYS}
+    except (OSError, ValueError, KeyError) as exc:
+        raise input_error(f"not a vdrive-eval compact ground-truth file ({exc})", path) from None
+    if header.get("format") != GT_FORMAT + "+npz" or header.get("version") != GT_VERSION:
+        raise input_error(f"format {header.get('format')!r} v{header.get('version')} is not supported", path, field="format")
+    for k in ("tokens", "scenes", "commands", "agent_category", "agent_instance"):
+        arrays[k] = arrays[k].astype(object)
+    return GroundTruth(source=str(path), frame=header["frame"], dt_s=header["dt_s"], horizon=header["horizon"],
+                       ego_length_m=header["ego_length_m"], ego_width_m=header["ego_width_m"],
+                       samples=tuple(records), **arrays)
+
+
 def load_groundtruth(path: str | Path) -> GroundTruth:
-    """Read and validate a ground-truth JSON file."""
+    """Read and validate a ground-truth file: JSON, or the compact ``.npz`` form."""
+    path = Path(path)
+    if path.suffix == ".npz":
+        if not path.exists():
+            raise input_error("file not found", path)
+        return _load_npz(path)
     return groundtruth_from_dict(read_json(path), str(path))
 
 
