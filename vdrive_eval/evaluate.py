@@ -52,7 +52,8 @@ class StepValues:
 
 def _agent_rows(gt: GroundTruth, protocol: Protocol, included: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(boxes [K, 5], sample [K], step [K]) of the agent boxes the protocol counts."""
-    cats = np.array([protocol.counts_category(c) for c in gt.agent_category], dtype=bool)
+    names, inverse = np.unique(gt.agent_category.astype(str), return_inverse=True)
+    cats = np.array([protocol.counts_category(c) for c in names], dtype=bool)[inverse.reshape(-1)]
     keep = cats & included[gt.agent_sample]
     fut = gt.agent_future
     exists = ~np.isnan(fut[..., 0])  # [M, T]

@@ -34,6 +34,14 @@ def inverse(tx: float, ty: float, yaw: float) -> tuple[float, float, float]:
     return float(-(c * tx + s * ty)), float(s * tx - c * ty), float(-yaw)
 
 
+def inverse_array(params: np.ndarray) -> np.ndarray:
+    """Row-wise :func:`inverse` of transforms [N, 3] (tx, ty, yaw)."""
+    params = np.asarray(params, dtype=np.float64)
+    tx, ty, yaw = params[:, 0], params[:, 1], params[:, 2]
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.column_stack([-(c * tx + s * ty), s * tx - c * ty, -yaw])
+
+
 def convert_points(xy: np.ndarray, src: Frame | str, dst: Frame | str,
                    lidar_to_ego: Mapping[str, float]) -> np.ndarray:
     """Convert positions [..., 2] of one sample from frame ``src`` to frame ``dst``."""

@@ -107,18 +107,16 @@ class GroundTruth:
         return replace(
             self, frame=frame, footprint_offset_m=self.footprint_offset_m + shift,
             ego_future=ego_future,
-            agent_present=_rigid(self.agent_present[:, None, :], l2e[self.agent_sample], self.frame)[:, 0, :],
-            agent_future=_rigid(self.agent_future, l2e[self.agent_sample], self.frame),
+            agent_present=_rigid(self.agent_present[:, None, :], l2e, self.agent_sample, self.frame)[:, 0, :],
+            agent_future=_rigid(self.agent_future, l2e, self.agent_sample, self.frame),
         )
 
 
-def _rigid(poses: np.ndarray, l2e: np.ndarray, src: str) -> np.ndarray:
-    """Poses [R, T, 3] of R rows moved rigidly from ``src`` to the other frame (per-row lidar_to_ego)."""
-    if src == Frame.LIDAR_TOP.value:
-        params = l2e
-    else:
-        params = np.array([frames.inverse(*row) for row in l2e]).reshape(-1, 3)
-    tx, ty, yaw = (params[:, i, None] for i in range(3))
+def _rigid(poses: np.ndarray, l2e: np.ndarray, rows: np.ndarray, src: str) -> np.ndarray:
+    """Poses [R, T, 3] moved rigidly from ``src`` to the other frame with the lidar_to_ego [N, 3]
+    of the sample each row belongs to (``rows`` [R])."""
+    params = l2e if src == Frame.LIDAR_TOP.value else frames.inverse_array(l2e)
+    tx, ty, yaw = (params[rows, i, None] for i in range(3))
     c, s = np.cos(yaw), np.sin(yaw)
     out = np.empty_like(poses)
     out[..., 0] = c * poses[..., 0] - s * poses[..., 1] + tx
