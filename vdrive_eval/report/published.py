@@ -1,0 +1,162 @@
+"""The registry of published results: the VDRive paper's rows with citations and conventions.
+
+Data files: ``vdrive_eval/published/<table>.csv`` (one row per method, as printed in the paper)
+and ``vdrive_eval/published/references.bib`` (the BibTeX entry of every ``cite_key``, copied from
+the paper's bibliography). Each row names the metric ``convention`` that produced it where the
+cited work or the reference notes establish it (``uniad``, ``st-p3``, ``bench2drive-v0.0.3``) and
+``unknown`` otherwise, with a ``convention_note`` saying why; ``protocol`` is the name of this
+toolkit's protocol preset that reproduces that convention (empty when none does).
+
+Tables: ``openloop`` (Table 1), ``closedloop`` (Table 2), ``multiability`` (Table 3),
+``ablation-dataset`` (Table 4a) and ``ablation-refinement`` (Table 4b).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import re
+from dataclasses import dataclass, field
+from functools import lru_cache
+from importlib import resources
+from typing import Any
+
+from vdrive_eval.errors import input_error
+
+#: table name -> (data file, metric columns in order)
+TABLES: dict[str, tuple[str, tuple[str, ...]]] = {
+    "openloop": ("openloop_nuscenes.csv", ("l2_1s_m", "l2_2s_m", "l2_3s_m", "l2_avg_m", "collision_1s_pct",
+                                           "collision_2s_pct", "collision_3s_pct", "collision_avg_pct")),
+    "closedloop": ("closedloop_bench2drive.csv", ("avg_l2_m", "driving_score", "success_rate_pct", "efficiency",
+                                                 "comfortness")),
+    "multiability": ("multiability_bench2drive.csv", ("merging_pct", "overtaking_pct", "emergency_brake_pct",
+                                                      "give_way_pct", "traffic_sign_pct", "mean_pct")),
+    "ablation-dataset": ("ablation_dataset.csv", ("driving_score", "success_rate_pct")),
+    "ablation-refinement": ("ablation_refinement.csv", ("driving_score", "success_rate_pct")),
+}
+UNKNOWN = "unknown"
+_BOOL = {"true": True, "false": False}
+
+
+@dataclass(frozen=True)
+class PublishedRow:
+    """One published row: ``values`` maps each metric column to its number (None where the paper prints '-')."""
+
+    table: str
+    method: str
+    cite_key: str
+    source_table: str
+    convention: str
+    protocol: str | None
+    convention_note: str
+    values: dict[str, float | None]
+    flags: dict[str, bool] = field(default_factory=dict)
+
+    @property
+    def bibtex(self) -> str:
+        return bibtex(self.cite_key)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"table": self.table, "method": self.method, "cite_key": self.cite_key,
+                "source_table": self.source_table, "convention": self.convention, "protocol": self.protocol,
+                "convention_note": self.convention_note, **self.flags, "values": dict(self.values)}
+
+
+def _data_text(name: str) -> str:
+    return resources.files("vdrive_eval").joinpath("published", name).read_text(encoding="utf-8")
+
+
+def _number(text: str, where: str) -> float | None:
+    if text.strip() == "":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise input_error(f"{text!r} is not a number", where) from None
+
+
+@lru_cache(maxsize=None)
+def _load(table: str) -> tuple[PublishedRow, ...]:
+    fname, columns = TABLES[table]
+    rows = []
+    for i, rec in enumerate(csv.DictReader(io.StringIO(_data_text(fname)))):
+        where = f"published/{fname}: row {i + 1}"
+        values = {c: _number(rec[c], f"{where}: {c}") for c in columns}
+        flags = {k: _BOOL[rec[k]] for k in ("expert_distillation", "is_ours") if k in rec}
+        rows.append(PublishedRow(table=table, method=rec["method"], cite_key=rec["cite_key"],
+                                 source_table=rec["source_table"], convention=rec["convention"] or UNKNOWN,
+                                 protocol=rec.get("protocol") or None, convention_note=rec["convention_note"],
+                                 values=values, flags=flags))
+    return tuple(rows)
+
+
+def table_names() -> list[str]:
+    return list(TABLES)
+
+
+def published_rows(table: str) -> list[PublishedRow]:
+    """The published rows of ``table`` in the paper's order."""
+    if table not in TABLES:
+        raise input_error(f"unknown published table {table!r}; known: {', '.join(TABLES)}")
+    return list(_load(table))
+
+
+@lru_cache(maxsize=None)
+def _bib_entries() -> dict[str, str]:
+    text = _data_text("references.bib")
+    entries: dict[str, str] = {}
+    for match in re.finditer(r"^@\w+\{([^,\s]+),.*?^\}", text, flags=re.S | re.M):
+        entries[match.group(1)] = match.group(0)
+    return entries
+
+
+def bibtex(cite_key: str) -> str:
+    """The BibTeX entry of ``cite_key`` (from ``published/references.bib``)."""
+    entries = _bib_entries()
+    if cite_key not in entries:
+        raise input_error(f"no BibTeX entry for cite key {cite_key!r}")
+    return entries[cite_key]
+
+
+def cite_keys() -> list[str]:
+    return sorted(_bib_entries())
+
+
+def render_published(tables: list[str], fmt: str = "table") -> str:
+    """The rows of ``tables`` as ``table`` (text), ``json``, ``csv`` or ``bibtex``."""
+    rows = [r for t in tables for r in published_rows(t)]
+    if fmt == "json":
+        return json.dumps({"format": "vdrive-eval/published", "version": 1,
+                           "rows": [r.to_dict() | {"bibtex": r.bibtex} for r in rows]}, indent=1) + "\n"
+    if fmt == "bibtex":
+        keys = list(dict.fromkeys(r.cite_key for r in rows))
+        return "\n\n".join(bibtex(k) for k in keys) + "\n"
+    if fmt == "csv":
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["table", "method", "cite_key", "convention", "protocol", "metric", "value", "source_table"])
+        for r in rows:
+            for k, v in r.values.items():
+                w.writerow([r.table, r.method, r.cite_key, r.convention, r.protocol or "", k,
+                            "" if v is None else repr(v), r.source_table])
+        return buf.getvalue()
+    if fmt == "table":
+        from rich.console import Console  # noqa: PLC0415
+        from rich.table import Table  # noqa: PLC0415
+
+        console = Console(file=io.StringIO(), width=180, color_system=None)
+        for t in tables:
+            trs = published_rows(t)
+            tab = Table(title=f"{t}: {trs[0].source_table}", title_justify="left")
+            for col in ("method", "cite key", "convention", *TABLES[t][1]):
+                tab.add_column(col, justify="left" if col in ("method", "cite key", "convention") else "right")
+            for r in trs:
+                tab.add_row(r.method, r.cite_key, r.convention,
+                            *["-" if v is None else f"{v:.2f}" for v in r.values.values()])
+            console.print(tab)
+            for r in trs:
+                console.print(f"  {r.method}: {r.convention}: {r.convention_note}")
+            console.print()
+        return console.file.getvalue()
+    raise ValueError(f"unknown format {fmt!r}")
