@@ -22,6 +22,7 @@ COMMANDS: dict[str, str] = {
     "gt": "vdrive_eval.commands.gt:gt",
     "synth": "vdrive_eval.commands.synth:synth",
     "protocols": "vdrive_eval.commands.protocols:protocols",
+    "baseline": "vdrive_eval.commands.baseline:baseline",
     "train": "vdrive_eval.commands.train:train",
     "run": "vdrive_eval.commands.run:run",
     "closedloop": "vdrive_eval.commands.closedloop:closedloop",
