@@ -194,14 +194,41 @@ def test_collision_distance_rates_five():
 
 
 def test_proximity_ramp_midpoint():
-    rater = DistanceContinuityRater(collision_distance_m=2.0, safe_distance_m=12.0)
+    rater = DistanceContinuityRater()  # lateral ramp 3.5 m -> 0, 1.5 m -> 1
     ego = straight()
-    obj = ego[:, None, :] + np.array([0.0, 7.0])  # 7 m beside: halfway on the ramp -> 2.5
+    # beside the ego box centre (1.486 m ahead of the rear axle), 2.5 m to the left: lat risk 0.5,
+    # lon risk 1 -> rating 2.5
+    obj = ego[:, None, :] + np.array([1.486, 2.5])
     assert rater.rate(SceneSummary(ego, 0.5, obj)) == pytest.approx(2.5)
 
 
+def test_longitudinal_ramp_midpoint_in_path():
+    rater = DistanceContinuityRater()  # lon ramp 20 m -> 0, 4.5 m -> 1
+    ego = straight()
+    obj = ego[:, None, :] + np.array([1.486 + 12.25, 0.0])  # 12.25 m ahead of the centre: 0.5
+    assert rater.rate(SceneSummary(ego, 0.5, obj)) == pytest.approx(2.5)
+
+
+def test_passing_traffic_in_next_lane_is_safe():
+    ego = straight()
+    oncoming = np.stack([30.0 - 5.0 * np.arange(7) * 0.5 * 2, np.full(7, 3.6)], axis=1)[:, None, :]
+    assert DistanceContinuityRater().rate(SceneSummary(ego, 0.5, oncoming)) == 0.0
+
+
+def test_proximity_follows_the_ego_heading():
+    """Rotating the whole scene changes no rating (the risk is measured in the ego's own frame)."""
+    ego = np.stack([np.linspace(0, 15, 7), 0.3 * np.linspace(0, 15, 7) ** 1.2], axis=1)
+    obj = np.stack([ego + [6.0, 1.0], ego + [25.0, -3.0]], axis=1)
+    th = 0.7
+    rot = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    r = DistanceContinuityRater()
+    a = r.rate(SceneSummary(ego, 0.5, obj))
+    b = r.rate(SceneSummary(ego @ rot.T, 0.5, obj @ rot.T))
+    assert a == pytest.approx(b) and 0 < a <= 5
+
+
 def test_discontinuous_motion_is_risky():
-    # Stops dead from 10 m/s in one step: a = 20 m/s^2 >> harsh 6 -> rating 5.
+    # Stops dead from 10 m/s in one step: a = 20 m/s^2 >> harsh 8 -> rating 5.
     ego = np.array([[0, 0], [5, 0], [10, 0], [10, 0], [10, 0], [10, 0], [10, 0]], dtype=float)
     none = np.zeros((7, 0, 2))
     r = DistanceContinuityRater()

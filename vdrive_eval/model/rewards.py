@@ -293,27 +293,68 @@ def _ramp(value: float, low: float, high: float) -> float:
 class DistanceContinuityRater:
     """Deterministic rater after the paper's description (distances to objects, motion continuity).
 
-    proximity risk ``p = ramp(d_min; safe_distance_m -> 0, collision_distance_m -> 1)`` where
-    ``d_min`` is the smallest ego-object centre distance over all rows; continuity risk
-    ``c = max(ramp(a_max; comfort_accel -> 0, harsh_accel -> 1), ramp(j_max; comfort_jerk -> 0,
-    harsh_jerk -> 1), ramp(du_max; 0 -> 0, harsh_control_step -> 1))`` where ``a_max`` and
-    ``j_max`` are the largest acceleration and jerk magnitudes of ``ego_xy`` by finite differences
-    and ``du_max`` the largest change of any control between rows (0 without controls).
-    ``rating = 5 * max(p, c)``: a scene far from every object with smooth motion rates 0, one that
-    nearly touches an object or jerks rates 5.
+    **Proximity.** At every row t the object centres are expressed in the ego's frame at t: origin
+    at the ego box centre (``ego_center_offset_m`` ahead of the rear axle that ``ego_xy`` tracks),
+    x along the ego's heading (direction of travel from ``ego_xy``; held while the ego stands, 0 at
+    the start). Each object-row scores ``ramp(|lon|; longitudinal_safe_m -> 0,
+    longitudinal_collision_m -> 1) * ramp(|lat|; lateral_safe_m -> 0, lateral_collision_m -> 1)``
+    and ``p`` is the largest score: an object in the ego's path nearly touching it gives 1, traffic
+    passing in the next lane (|lat| >= 3.5 m) or far ahead gives 0.
+
+    **Continuity.** ``c = max(ramp(a_max; comfort_accel -> 0, harsh_accel -> 1), ramp(j_max;
+    comfort_jerk -> 0, harsh_jerk -> 1), ramp(du_max; 0 -> 0, harsh_control_step -> 1))`` where
+    ``a_max`` and ``j_max`` are the largest acceleration and jerk magnitudes of ``ego_xy`` by finite
+    differences and ``du_max`` the largest change of any control between rows (0 without controls).
+
+    ``rating = 5 * max(p, c)``: far from every object with smooth motion rates 0 (the paper's safe
+    examples), nearly touching an object or jerking rates 5 (its risky examples).
     """
 
-    collision_distance_m: float = 2.5
-    safe_distance_m: float = 15.0
-    comfort_accel_mps2: float = 2.0
-    harsh_accel_mps2: float = 6.0
-    comfort_jerk_mps3: float = 4.0
-    harsh_jerk_mps3: float = 15.0
+    ego_center_offset_m: float = 1.486
+    longitudinal_collision_m: float = 4.5
+    longitudinal_safe_m: float = 20.0
+    lateral_collision_m: float = 1.5
+    lateral_safe_m: float = 3.5
+    comfort_accel_mps2: float = 3.0
+    harsh_accel_mps2: float = 8.0
+    comfort_jerk_mps3: float = 5.0
+    harsh_jerk_mps3: float = 20.0
     harsh_control_step: float = 0.8
+
+    def headings(self, ego_xy: np.ndarray) -> np.ndarray:
+        """[T+1] heading (rad) of the ego at each row: direction of the next move, held while standing."""
+        n = ego_xy.shape[0]
+        out = np.zeros(n)
+        step = np.diff(ego_xy, axis=0)
+        moving = np.hypot(step[:, 0], step[:, 1]) > 0.05
+        current = 0.0
+        for t in range(n):
+            i = min(t, n - 2)
+            if n > 1 and moving[i]:
+                current = float(np.arctan2(step[i, 1], step[i, 0]))
+            out[t] = current
+        return out
+
+    def proximity(self, summary: SceneSummary) -> tuple[float, float, float]:
+        """(risk in [0, 1], |lon| and |lat| (m) of the riskiest object-row; inf when no object)."""
+        obj = summary.object_xy
+        if obj.shape[1] == 0 or np.isnan(obj).all():
+            return 0.0, float("inf"), float("inf")
+        yaw = self.headings(summary.ego_xy)
+        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+        centre = summary.ego_xy + self.ego_center_offset_m * np.stack([np.cos(yaw), np.sin(yaw)], axis=1)
+        d = obj - centre[:, None, :]
+        lon = np.abs(c * d[..., 0] + s * d[..., 1])
+        lat = np.abs(-s * d[..., 0] + c * d[..., 1])
+        lon_r = np.clip((self.longitudinal_safe_m - lon) / (self.longitudinal_safe_m - self.longitudinal_collision_m), 0, 1)
+        lat_r = np.clip((self.lateral_safe_m - lat) / (self.lateral_safe_m - self.lateral_collision_m), 0, 1)
+        score = np.where(np.isnan(lon) | np.isnan(lat), -1.0, lon_r * lat_r)
+        t, a = np.unravel_index(np.argmax(score), score.shape)
+        return max(0.0, float(score[t, a])), float(lon[t, a]), float(lat[t, a])
 
     def risks(self, summary: SceneSummary) -> dict[str, float]:
         """The rating's parts: proximity, accel, jerk and control risks in [0, 1], and raw values."""
-        d_min = float(summary.min_distances().min())
+        prox, lon, lat = self.proximity(summary)
         ego, dt = summary.ego_xy, summary.dt_s
         vel = np.diff(ego, axis=0) / dt
         acc = np.diff(vel, axis=0) / dt
@@ -324,8 +365,9 @@ class DistanceContinuityRater:
         if summary.controls is not None and summary.controls.shape[0] > 1:
             du_max = float(np.abs(np.diff(summary.controls, axis=0)).max())
         return {
-            "min_distance_m": d_min, "max_accel_mps2": a_max, "max_jerk_mps3": j_max, "max_control_step": du_max,
-            "proximity": _ramp(d_min, self.safe_distance_m, self.collision_distance_m),
+            "min_distance_m": float(summary.min_distances().min()), "riskiest_lon_m": lon, "riskiest_lat_m": lat,
+            "max_accel_mps2": a_max, "max_jerk_mps3": j_max, "max_control_step": du_max,
+            "proximity": prox,
             "accel": _ramp(a_max, self.comfort_accel_mps2, self.harsh_accel_mps2),
             "jerk": _ramp(j_max, self.comfort_jerk_mps3, self.harsh_jerk_mps3),
             "control": _ramp(du_max, 0.0, self.harsh_control_step),
