@@ -99,13 +99,60 @@ def test_gpt_driver_without_torch(tmp_path, monkeypatch):
     assert read_foreign(path, "gpt-driver")["predictions"][TOK]["trajectory"] == STRAIGHT
 
 
-def test_tensor_pickle_without_torch_is_clear(tmp_path, monkeypatch):
+def test_tensor_pickle_reads_without_torch(tmp_path, monkeypatch):
     torch = pytest.importorskip("torch")
     path = tmp_path / "results.pkl"
-    path.write_bytes(pickle.dumps({"bbox_results": [{"token": TOK, "planning_traj": torch.tensor([STRAIGHT])}]}))
-    monkeypatch.setitem(sys.modules, "torch", None)
-    with pytest.raises(InputError, match=r"results.pkl: holds torch tensors .*needs PyTorch, which is not installed"):
-        read_foreign(path, "uniad")
+    traj = torch.tensor([STRAIGHT], dtype=torch.float32)
+    path.write_bytes(pickle.dumps({"bbox_results": [{"token": TOK, "planning_traj": traj}]}, protocol=2))
+    monkeypatch.setitem(sys.modules, "torch", None)  # any `import torch` now fails
+    assert read_foreign(path, "uniad")["predictions"][TOK]["trajectory"] == STRAIGHT
+    with pytest.raises(InputError, match=r"results.pkl: the pickle needs module .torch., which is not installed"):
+        read_foreign(path, "uniad", trust_pickle=True)
+
+
+def test_trusted_tensor_pickle_gives_tensors(tmp_path):
+    torch = pytest.importorskip("torch")
+    path = tmp_path / "results.pkl"
+    path.write_bytes(pickle.dumps({"t": torch.tensor([STRAIGHT])}, protocol=2))
+    assert isinstance(load_pickle(path, trust=True)["t"], torch.Tensor)
+    assert isinstance(load_pickle(path)["t"], np.ndarray)
+
+
+def _torch_cases():
+    torch = pytest.importorskip("torch")
+    base = torch.arange(24, dtype=torch.float64).reshape(2, 3, 4)
+    return {
+        "float32": torch.rand(1, 6, 2),
+        "float64-view-with-offset": base[1:, 1:],
+        "transposed": base.transpose(0, 2),
+        "expanded-stride-0": torch.tensor([1.5, -2.0]).expand(3, 2),
+        "scalar": torch.tensor(3.25),
+        "empty": torch.zeros(0, 6, 2),
+        "float16": torch.tensor([0.5, -1.25], dtype=torch.float16),
+        "bfloat16": torch.tensor([0.5, -1.25, 3.0e38], dtype=torch.bfloat16),
+        "int64": torch.arange(-3, 3),
+        "int32": torch.tensor([[1, 2], [3, -4]], dtype=torch.int32),
+        "int16": torch.tensor([7, -8], dtype=torch.int16),
+        "int8": torch.tensor([-128, 127], dtype=torch.int8),
+        "uint8": torch.tensor([0, 255], dtype=torch.uint8),
+        "bool": torch.tensor([True, False, True]),
+    }
+
+
+@pytest.mark.parametrize("case", ["float32", "float64-view-with-offset", "transposed", "expanded-stride-0", "scalar",
+                                  "empty", "float16", "bfloat16", "int64", "int32", "int16", "int8", "uint8", "bool"])
+@pytest.mark.parametrize("protocol", [2, pickle.HIGHEST_PROTOCOL])
+def test_tensors_read_as_numpy_match_torch(tmp_path, case, protocol):
+    """Cross-check: our storage parser and stride rebuild against torch's own loader."""
+    tensor = _torch_cases()[case]
+    path = tmp_path / "t.pkl"
+    path.write_bytes(pickle.dumps({"t": tensor}, protocol=protocol))
+    ours = load_pickle(path)["t"]
+    theirs = load_pickle(path, trust=True)["t"]
+    want = theirs.float().numpy() if case == "bfloat16" else theirs.numpy()
+    assert isinstance(ours, np.ndarray) and ours.shape == tuple(tensor.shape)
+    assert ours.dtype == want.dtype
+    np.testing.assert_array_equal(ours, want)
 
 
 def test_core_does_not_import_torch():
@@ -155,15 +202,38 @@ def test_inert_object_where_trajectory_expected(tmp_path, fake_mmdet3d):
         read_foreign(path, "uniad")
 
 
-def test_cuda_saved_storage_lands_on_cpu(tmp_path):
-    """A tensor pickled on a GPU names location 'cuda:0' inside; it must load on a CPU machine."""
+def test_cuda_saved_storage_reads(tmp_path):
+    """A tensor pickled on a GPU names location 'cuda:0' in its storage blob; it still reads."""
     torch = pytest.importorskip("torch")
-    from vdrive_eval.io.adapters.safe_pickle import _storage_loader
+    from vdrive_eval.io.adapters.safe_pickle import read_legacy_storage
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # TypedStorage is deprecated, yet it is what pickle writes
         _, (blob,) = torch.tensor([1.0, 2.0]).storage().__reduce__()
     cpu, cuda = b"X\x03\x00\x00\x00cpu", b"X\x06\x00\x00\x00cuda:0"  # BINUNICODE location tags
     assert blob.count(cpu) == 1
-    loaded = _storage_loader(tmp_path, weights_only=True)(blob.replace(cpu, cuda))
-    assert loaded.device.type == "cpu" and loaded.tolist() == [1.0, 2.0]
+    np.testing.assert_array_equal(read_legacy_storage(blob.replace(cpu, cuda)), np.array([1.0, 2.0], np.float32))
+
+
+def test_corrupt_storage_blob(tmp_path):
+    torch = pytest.importorskip("torch")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        _, (blob,) = torch.tensor([1.0, 2.0]).storage().__reduce__()
+    fake = pickle.dumps({"t": _Blob(blob[:-3])}, protocol=2)
+    path = tmp_path / "t.pkl"
+    path.write_bytes(fake)
+    with pytest.raises(InputError, match=r"t.pkl: cannot read a tensor storage \(truncated tensor storage\)"):
+        load_pickle(path)
+
+
+class _Blob:
+    """Pickles as torch.storage._load_from_bytes(blob), as a tensor's storage does."""
+
+    def __init__(self, blob):
+        self.blob = blob
+
+    def __reduce__(self):
+        import torch.storage
+
+        return (torch.storage._load_from_bytes, (self.blob,))

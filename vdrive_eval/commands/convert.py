@@ -26,9 +26,11 @@ def convert(fmt: str, input_path: str, out_path: str, gt_path: str | None, frame
             trust_pickle: bool, method: str | None) -> None:
     """Convert INPUT, written by another planner, into a vdrive-eval predictions file.
 
-    Pickles load with a restricted unpickler that admits only arrays, tensors and plain
-    containers; torch is needed only for files that hold tensors (uniad, vad pickles). The
-    output records the source format and frame under "source".
+    Pickles load with a restricted unpickler that admits only numpy arrays, torch tensors (read
+    as numpy arrays, without importing torch) and plain containers; anything else stops with
+    an error unless --trust-pickle. With --gt the trajectories move to the ego frame (the rear
+    axle), as the evaluator itself would move them. The output records the source format and
+    frame under "source".
 
     \b
     Examples:

@@ -8,17 +8,20 @@ files that planners write (UniAD's ``results.pkl``, VAD's ``results_nusc.pkl``, 
   and ``_codecs.encode`` (how protocol 2 stores ``bytes``);
 - numpy arrays and scalars (``_reconstruct``, ``_frombuffer``, ``scalar``, ``ndarray``, ``dtype``,
   under both ``numpy.core`` (numpy 1) and ``numpy._core`` (numpy 2));
-- torch tensors (``torch._utils._rebuild_tensor_v2``, ``torch.Size``, storage classes, dtypes).
-  A pickled storage is a nested ``torch.save`` blob that torch itself reopens with
-  ``weights_only=False``; we reopen it with ``torch.load(..., weights_only=True,
-  map_location="cpu")`` instead, so CUDA tensors load on a CPU-only machine. torch is imported
-  only when the pickle names one of these, with an InputError if it is not installed;
+- torch tensors, read as numpy arrays without importing torch. A pickled tensor is
+  ``torch._utils._rebuild_tensor_v2(storage, offset, size, stride, ...)`` and its storage a
+  nested legacy ``torch.save`` blob that torch would reopen with ``weights_only=False``
+  (``torch.storage._load_from_bytes``); :func:`read_legacy_storage` parses that blob itself (a
+  few pickled headers naming the storage type, then the raw little-endian bytes) and
+  :func:`rebuild_tensor` applies offset, size and stride. A CUDA tensor's blob reads the same;
+  ``torch.Size``, dtypes and storage classes named in the outer pickle become plain values;
 - mmdet3d box classes (``mmdet3d.core.bbox.structures.*`` and ``mmdet3d.structures.*``), which
   UniAD's per-sample results carry beside the plan: they load as :class:`InertObject` stand-ins
   that keep their state and never import or call mmdet3d.
 
 Anything else is an InputError naming the class; ``trust=True`` (``--trust-pickle``) loads the file
-with the ordinary unpickler instead, which runs whatever the file names.
+with the ordinary unpickler instead, which runs whatever the file names (tensors then load through
+torch, which must be installed, with storages mapped to the CPU).
 """
 
 from __future__ import annotations
@@ -27,8 +30,11 @@ import importlib
 import io
 import os
 import pickle
+import struct
 from pathlib import Path
 from typing import Any, Callable
+
+import numpy as np
 
 from vdrive_eval.errors import InputError, input_error
 
@@ -42,7 +48,7 @@ _BUILTINS = {
     ("_codecs", "encode"),
 }
 
-#: numpy reconstructors: (name, [modules it lives in under numpy 2, numpy 1]).
+#: numpy reconstructors: name -> the modules it lives in under numpy 2 and numpy 1.
 _NUMPY = {
     "_reconstruct": ("numpy._core.multiarray", "numpy.core.multiarray"),
     "scalar": ("numpy._core.multiarray", "numpy.core.multiarray"),
@@ -50,19 +56,19 @@ _NUMPY = {
 }
 _NUMPY_TOP = {"ndarray", "dtype"}
 
-_TORCH_STORAGES = {
-    f"{kind}Storage"
-    for kind in ("Float", "Double", "Half", "BFloat16", "Long", "Int", "Short", "Char", "Byte", "Bool")
+#: torch storage classes -> numpy element type ("bfloat16" is widened to float32 on reading).
+STORAGE_DTYPES: dict[str, Any] = {
+    "FloatStorage": np.float32, "DoubleStorage": np.float64, "HalfStorage": np.float16,
+    "BFloat16Storage": "bfloat16", "LongStorage": np.int64, "IntStorage": np.int32,
+    "ShortStorage": np.int16, "CharStorage": np.int8, "ByteStorage": np.uint8, "BoolStorage": np.bool_,
 }
 _TORCH_DTYPES = {
     "float16", "float32", "float64", "bfloat16", "half", "float", "double",
     "int8", "int16", "int32", "int64", "uint8", "bool", "long", "int",
 }
-_TORCH = (
-    {("torch._utils", n) for n in ("_rebuild_tensor", "_rebuild_tensor_v2", "_rebuild_parameter")}
-    | {("torch", n) for n in _TORCH_STORAGES | _TORCH_DTYPES | {"Size", "device"}}
-    | {("torch.storage", n) for n in ("TypedStorage", "UntypedStorage", "_TypedStorage", "_UntypedStorage")}
-)
+#: first two pickles of a legacy ``torch.save`` file.
+_LEGACY_MAGIC = 0x1950A86A20F9469CFC6C
+_LEGACY_PROTOCOL = 1001
 
 #: module prefixes whose classes load as inert stand-ins (UniAD's box results).
 _INERT_PREFIXES = ("mmdet3d.core.bbox.structures.", "mmdet3d.structures.")
@@ -102,26 +108,132 @@ def _inert_class(module: str, name: str) -> type:
     return _INERT_CLASSES[full]
 
 
+class _StorageType(str):
+    """A torch storage class named inside a pickle (its name, never the class)."""
+
+
+class _LegacyHeader(pickle.Unpickler):
+    """Reads the object pickle of a legacy ``torch.save`` blob: storages are persistent ids."""
+
+    def __init__(self, fh) -> None:
+        super().__init__(fh)
+        self.storages: dict[str, tuple[str, Any]] = {}
+
+    def find_class(self, module: str, name: str) -> Any:
+        if module == "torch" and name in STORAGE_DTYPES:
+            return _StorageType(name)
+        raise pickle.UnpicklingError(f"unexpected {module}.{name} in a tensor storage")
+
+    def persistent_load(self, pid: Any) -> Any:
+        # ('storage', storage type, key, location, numel[, view metadata])
+        if not (isinstance(pid, tuple) and len(pid) >= 5 and pid[0] == "storage"):
+            raise pickle.UnpicklingError(f"unexpected persistent id {pid!r} in a tensor storage")
+        key, view = str(pid[2]), pid[5] if len(pid) > 5 else None
+        self.storages[key] = (str(pid[1]), None)
+        return ("storage", key, view)
+
+
+def read_legacy_storage(data: bytes) -> np.ndarray:
+    """The 1-D numpy array of a storage saved by legacy ``torch.save`` (what pickled tensors hold).
+
+    Layout: pickles of the magic number, the protocol version (1001) and sys_info; the pickled
+    storage, whose persistent id names its type and key; the list of keys; then per key an int64
+    element count and the raw bytes (the byte order sys_info gives).
+    """
+    fh = io.BytesIO(data)
+    safe = _LegacyHeader  # the three headers hold only ints, bools and a dict
+    if safe(fh).load() != _LEGACY_MAGIC or safe(fh).load() != _LEGACY_PROTOCOL:
+        raise ValueError("not a legacy torch.save storage")
+    sys_info = safe(fh).load()
+    little = bool(sys_info.get("little_endian", True)) if isinstance(sys_info, dict) else True
+    header = _LegacyHeader(fh)
+    ref = header.load()
+    keys = safe(fh).load()
+    arrays: dict[str, np.ndarray] = {}
+    for key in keys:
+        stype = header.storages[str(key)][0]
+        kind = STORAGE_DTYPES[stype]
+        dt = np.dtype(np.uint16 if kind == "bfloat16" else kind).newbyteorder("<" if little else ">")
+        (count,) = struct.unpack("<q" if little else ">q", fh.read(8))
+        raw = fh.read(count * dt.itemsize)
+        if len(raw) != count * dt.itemsize:
+            raise ValueError("truncated tensor storage")
+        arr = np.frombuffer(raw, dtype=dt)
+        if kind == "bfloat16":  # bfloat16 is the top half of a float32
+            arr = (arr.astype(np.uint32) << 16).view(np.float32)
+        arrays[str(key)] = arr.astype(arr.dtype.newbyteorder("="))
+    if not (isinstance(ref, tuple) and ref[0] == "storage" and ref[1] in arrays):
+        raise ValueError("unexpected tensor storage layout")
+    arr = arrays[ref[1]]
+    if ref[2] is not None:  # (view key, offset, size): a view of the root storage (torch < 1.0)
+        _, offset, size = ref[2]
+        arr = arr[offset:offset + size]
+    return arr
+
+
+def rebuild_tensor(storage: np.ndarray, offset: int, size: tuple, stride: tuple, *rest: Any) -> np.ndarray:
+    """``torch._utils._rebuild_tensor_v2`` for a numpy storage: an independent array [*size]."""
+    size, stride = tuple(int(n) for n in size), tuple(int(n) for n in stride)
+    if any(n == 0 for n in size):
+        return np.zeros(size, dtype=storage.dtype)
+    last = int(offset) + sum((n - 1) * st for n, st in zip(size, stride))
+    if offset < 0 or any(st < 0 for st in stride) or last >= storage.size:
+        raise ValueError(f"tensor of size {size}, stride {stride} at offset {offset} "
+                         f"does not fit its storage of {storage.size}")
+    view = np.lib.stride_tricks.as_strided(storage[int(offset):], shape=size,
+                                           strides=tuple(st * storage.itemsize for st in stride))
+    return np.array(view, copy=True)
+
+
+def _rebuild_parameter(data: Any, *rest: Any) -> Any:
+    return data
+
+
+def _torch_value(name: str) -> Any:
+    """What a torch name in the outer pickle stands for, without importing torch."""
+    if name == "Size":
+        return lambda dims=(): tuple(dims)
+    if name == "device":
+        return lambda *args: ":".join(str(a) for a in args)
+    if name in STORAGE_DTYPES:
+        return _StorageType(name)
+    return f"torch.{name}"  # a dtype
+
+
 def _import_torch(path: Path, what: str):
     try:
         import torch
     except ImportError:
         raise input_error(
-            f"holds torch tensors ({what}); reading it needs PyTorch, which is not installed "
-            "(pip install torch, or pip install 'vdrive-eval[model]')",
+            f"holds torch tensors ({what}); --trust-pickle reads them with PyTorch, which is not "
+            "installed (pip install torch); without --trust-pickle they load as numpy arrays",
             path,
         ) from None
     return torch
 
 
-def _storage_loader(path: Path, weights_only: bool) -> Callable[[bytes], Any]:
-    """Replacement for ``torch.storage._load_from_bytes``: CPU, and weights-only unless trusted."""
-
-    def load_from_bytes(data: bytes) -> Any:
-        torch = _import_torch(path, "torch.storage._load_from_bytes")
-        return torch.load(io.BytesIO(data), map_location="cpu", weights_only=weights_only)
+def _restricted_storage_loader(path: Path) -> Callable[[bytes], np.ndarray]:
+    def load_from_bytes(data: bytes) -> np.ndarray:
+        try:
+            return read_legacy_storage(bytes(data))
+        except (ValueError, KeyError, EOFError, struct.error, pickle.UnpicklingError) as exc:
+            raise input_error(f"cannot read a tensor storage ({exc}); if you trust this file, "
+                              "pass --trust-pickle to load it with PyTorch", path) from None
 
     return load_from_bytes
+
+
+def _restricted_rebuild(path: Path) -> Callable[..., np.ndarray]:
+    def rebuild(storage: Any, offset: int, size: tuple, stride: tuple, *rest: Any) -> np.ndarray:
+        if not isinstance(storage, np.ndarray):
+            raise input_error(f"a tensor's storage is a {type(storage).__name__}, expected a "
+                              "pickled torch storage; pass --trust-pickle to load it with PyTorch", path)
+        try:
+            return rebuild_tensor(storage, offset, size, stride)
+        except (TypeError, ValueError) as exc:
+            raise input_error(f"cannot rebuild a tensor: {exc}", path) from None
+
+    return rebuild
 
 
 class _RestrictedUnpickler(pickle.Unpickler):
@@ -139,15 +251,15 @@ class _RestrictedUnpickler(pickle.Unpickler):
                 except (ImportError, AttributeError):
                     continue
         if module == "numpy" and name in _NUMPY_TOP:
-            import numpy
-
-            return getattr(numpy, name)
+            return getattr(np, name)
         if (module, name) == ("torch.storage", "_load_from_bytes"):
-            _import_torch(self.path, f"{module}.{name}")
-            return _storage_loader(self.path, weights_only=True)
-        if (module, name) in _TORCH:
-            torch = _import_torch(self.path, f"{module}.{name}")
-            return getattr(importlib.import_module(module), name) if module != "torch" else getattr(torch, name)
+            return _restricted_storage_loader(self.path)
+        if module == "torch._utils" and name in ("_rebuild_tensor", "_rebuild_tensor_v2"):
+            return _restricted_rebuild(self.path)
+        if (module, name) == ("torch._utils", "_rebuild_parameter"):
+            return _rebuild_parameter
+        if module == "torch" and (name in STORAGE_DTYPES or name in _TORCH_DTYPES or name in ("Size", "device")):
+            return _torch_value(name)
         if module.startswith(_INERT_PREFIXES):
             return _inert_class(module, name)
         raise input_error(
@@ -167,8 +279,8 @@ class _TrustingUnpickler(pickle.Unpickler):
 
     def find_class(self, module: str, name: str) -> Any:
         if (module, name) == ("torch.storage", "_load_from_bytes"):
-            _import_torch(self.path, f"{module}.{name}")
-            return _storage_loader(self.path, weights_only=False)
+            torch = _import_torch(self.path, f"{module}.{name}")
+            return lambda data: torch.load(io.BytesIO(data), map_location="cpu", weights_only=False)
         return super().find_class(module, name)
 
 
@@ -176,7 +288,7 @@ def load_pickle(path: str | os.PathLike, trust: bool = False) -> Any:
     """Unpickle ``path`` with the restricted loader (or the ordinary one when ``trust``).
 
     Raises InputError naming the file for a class outside the allow-list, a missing module
-    (trusted mode), a missing torch, or a corrupt file.
+    (trusted mode), a missing torch (trusted mode), or a corrupt file.
     """
     path = Path(path)
     if not path.exists():
