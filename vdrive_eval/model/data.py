@@ -27,6 +27,7 @@ knows which reward the data supports.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -145,8 +146,36 @@ def reward_fn_for(data: ModelData) -> RewardFn:
     return data.extras.get("reward_fn", proxy_reward)
 
 
+def _find_version(root: Path) -> str:
+    from vdrive_eval.errors import input_error
+    from vdrive_eval.synth.camera import INDEX_NAME
+
+    found = sorted(p.parent.name for p in root.glob(f"*/{INDEX_NAME}"))
+    if not found:
+        raise input_error("no camera world here (no */vdrive_camera.json); write one with "
+                          "`vdrive-eval synth --camera`", root)
+    if len(found) > 1:
+        raise input_error(f"holds several camera worlds ({', '.join(found)}); keep one version per folder", root)
+    return found[0]
+
+
+def _read_png(path: Path) -> np.ndarray:
+    from matplotlib.image import imread
+
+    img = np.asarray(imread(path), dtype=np.float32)  # PNG -> float in [0, 1], [H, W, 3|4]
+    return img[..., :3].transpose(2, 0, 1)
+
+
 def load_model_data(data_dir: str, split: str) -> ModelData:
-    """One split of a dataset folder written by ``vdrive-eval synth --camera``.
+    """One split of a dataset folder written by ``vdrive-eval synth --camera`` (scenes whose split is
+    ``split``; ``all`` takes every scene).
+
+    Mapping from the camera world (:mod:`vdrive_eval.synth.camera`): ``action = u_mean`` (the control
+    over the next 0.5 s, the same convention as the risky action ``risky_u[:, 0]``), ``trajectory =
+    future_xy``, ``heading = future_yaw``, ``command``, ``risky_* `` from the risky counterfactual,
+    ``ego_status = (speed, speed change / 0.5 s, yaw change / 0.5 s)`` from the previous sample (0 at
+    a scene's start, no future information). On the train split, samples whose 6 future steps are
+    not all valid are dropped (their targets are unknown); other splits keep every sample.
 
     ``data_dir`` may also be ``random:N`` or ``random:N:SEED`` (:func:`random_model_data`, a
     development source; ``split`` ``val`` uses seed + 1).
@@ -162,5 +191,83 @@ def load_model_data(data_dir: str, split: str) -> ModelData:
         except (IndexError, ValueError):
             raise input_error(f"--data {text!r}: expected random:N or random:N:SEED") from None
         return random_model_data(n, seed=seed + (0 if split == "train" else 1))
-    raise input_error("reading a synthetic camera world is not available yet (vdrive_eval.synth camera "
-                      "output has not landed); use --data random:N for development", data_dir)
+    from vdrive_eval.synth.camera import camera_of, load_camera_index, load_camera_scene
+
+    root = Path(data_dir)
+    if not root.is_dir():
+        raise input_error("dataset folder not found", root)
+    version = _find_version(root)
+    index = load_camera_index(root, version)
+    scenes = [sc for sc in index["scenes"] if split == "all" or sc["split"] == split]
+    if not scenes:
+        have = sorted({sc["split"] for sc in index["scenes"]})
+        raise input_error(f"no scene of split {split!r} (the camera world has {', '.join(have)})", root)
+    cols: dict[str, list] = {k: [] for k in ("tokens", "image", "seg", "prev_action", "prev_command", "action",
+                                             "command", "trajectory", "heading", "next_index", "risky_image",
+                                             "risky_seg", "risky_trajectory", "risky_action", "has_risky",
+                                             "ego_status", "valid", "agents_xy", "future_u")}
+    offset = 0
+    for sc in scenes:
+        z = load_camera_scene(root, version, sc["name"])
+        n = len(z["tokens"])
+        prev = np.maximum(np.arange(n) - 1, 0)
+        speed = z["speed_mps"].astype(np.float32)
+        yaw = z["ego_pose"][:, 2]
+        dyaw = np.angle(np.exp(1j * (yaw - yaw[prev])))
+        cols["tokens"] += [str(t) for t in z["tokens"]]
+        cols["image"].append(np.stack([_read_png(root / f) for f in z["image_files"]]))
+        cols["seg"].append(z["seg"].astype(np.float32))
+        cols["action"].append(z["u_mean"].astype(np.float32))
+        cols["prev_action"].append(z["u_mean"][prev].astype(np.float32))
+        cols["command"].append(z["command"].astype(np.int64))
+        cols["prev_command"].append(z["command_onehot"][prev].astype(np.float32))
+        cols["trajectory"].append(z["future_xy"].astype(np.float32))
+        cols["heading"].append(z["future_yaw"].astype(np.float32))
+        cols["valid"].append(z["future_valid"].astype(bool))
+        cols["next_index"].append(np.where(np.arange(n) < n - 1, offset + np.arange(n) + 1, -1))
+        cols["risky_image"].append(z["risky_rgb"].transpose(0, 3, 1, 2).astype(np.float32) / 255.0)
+        cols["risky_seg"].append(z["risky_seg"].astype(np.float32))
+        cols["risky_trajectory"].append(z["risky_xy"].astype(np.float32))
+        cols["risky_action"].append(z["risky_u"][:, 0].astype(np.float32))
+        cols["has_risky"].append(np.array([bool(k) for k in z["risky_kind"]]))
+        cols["ego_status"].append(np.stack([speed, (speed - speed[prev]) / 0.5, dyaw / 0.5], -1).astype(np.float32))
+        cols["agents_xy"].append(z["agents_xy"])
+        cols["future_u"].append(z["future_u"].astype(np.float32))
+        offset += n
+    a_max = max(a.shape[2] for a in cols["agents_xy"])
+    agents = np.concatenate([np.pad(a, ((0, 0), (0, 0), (0, a_max - a.shape[2]), (0, 0)), constant_values=np.nan)
+                             for a in cols.pop("agents_xy")])
+    future_u = np.concatenate(cols.pop("future_u"))
+    valid = np.concatenate(cols.pop("valid"))
+    arrays = {k: (v if k == "tokens" else np.concatenate(v)) for k, v in cols.items()}
+    data = ModelData(**arrays, extras={"drivable": arrays["seg"][:, 0] > 0.5, "agents_xy": agents,
+                                       "future_valid": valid, "future_u": future_u,
+                                       "camera": camera_of(index), "source": f"{root} ({version}, {split})"})
+    data.extras["reward_fn"] = paper_reward
+    if split == "train":
+        data = data.subset(np.flatnonzero(valid.all(axis=1)))
+    return data
+
+
+def paper_reward(data: ModelData, idx: np.ndarray, traj: np.ndarray, action: np.ndarray,
+                 config=None, rater=None) -> np.ndarray:
+    """The paper's ``R = omega_h R_h + omega_a R_a`` of state-action pairs (:mod:`vdrive_eval.model.rewards`).
+
+    ``R_h`` from the sample's drivable mask and the trajectory [M, T, 2] projected through its camera;
+    ``R_a`` from the built-in rater on (ego origin + trajectory, the sample's agents at k .. k+T),
+    without controls (only one action per pair is known). Where ``R_h`` cannot be evaluated (every
+    point outside the image) ``R = omega_a R_a``.
+    """
+    from vdrive_eval.model import rewards
+
+    config = config or rewards.RewardConfig()
+    rater = rater or rewards.DistanceContinuityRater()
+    cam = data.extras["camera"]
+    out = np.empty(len(idx), dtype=np.float64)
+    for j, i in enumerate(idx):
+        rule = rewards.rule_reward(data.extras["drivable"][i], cam.project_ego_ground(np.asarray(traj[j], float)),
+                                   config)
+        ego = np.concatenate([np.zeros((1, 2)), np.asarray(traj[j], float)])
+        r_a = rewards.rater_reward(rater, rewards.SceneSummary(ego, 0.5, data.extras["agents_xy"][i]))
+        out[j] = rewards.combined_reward(rule.r_h, r_a, config) if rule.valid else config.omega_a * r_a
+    return out

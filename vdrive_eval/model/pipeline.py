@@ -75,10 +75,10 @@ DEFAULTS: dict[str, Any] = {
     "name": "custom",
     "seed": 0,
     "data": {"use_risky": True, "max_train_samples": None},
-    "tokenizer": {"steps": 300, "batch_size": 16, "lr": 2e-3,
-                  "model": {"hidden": 32, "code_dim": 16, "codebook_size": 64, "n_down": 4, "beta": 0.25}},
+    "tokenizer": {"image_downsample": 2, "steps": 300, "batch_size": 16, "lr": 2e-3,
+                  "model": {"hidden": 32, "code_dim": 16, "codebook_size": 64, "n_down": 3, "beta": 0.25}},
     "vla": {"ego_status": False, "image_downsample": 2, "patch": 8, "d_model": 64, "layers": 2, "heads": 4, "dropout": 0.0,
-            "action_bins": 21, "waypoint_bins": 161, "x_range_m": [-2.0, 38.0], "y_range_m": [-10.0, 10.0]},
+            "action_bins": 21, "waypoint_bins": 193, "x_range_m": [-2.0, 46.0], "y_range_m": [-24.0, 24.0]},
     "pretrain": {"epochs": 20, "batch_size": 32, "lr": 1e-3, "weight_decay": 0.01},
     "finetune": {"enabled": True, "epochs": 3, "batch_size": 32, "lr": 1e-4, "beta": 0.1, "sft_weight": 1.0},
     "rewards": {"vla_pairs": True},
@@ -317,8 +317,37 @@ def _tokenizer_config(cfg: dict, data: ModelData) -> cvqvae.CVQVAEConfig:
 
 
 def _code_grid(cfg: dict, image_shape) -> tuple[int, int]:
-    m = 2 ** cfg["tokenizer"]["model"]["n_down"]
+    m = 2 ** cfg["tokenizer"]["model"]["n_down"] * cfg["tokenizer"]["image_downsample"]
     return image_shape[1] // m, image_shape[2] // m
+
+
+def _seg_downsample(seg: np.ndarray, factor: int) -> np.ndarray:
+    """Max-pool 0/1 masks [M, S, H, W] by ``factor`` (thin lane borders survive)."""
+    if factor == 1:
+        return seg
+    m, c, h, w = seg.shape
+    return seg.reshape(m, c, h // factor, factor, w // factor, factor).max(axis=(3, 5))
+
+
+def _img_downsample(image: np.ndarray, factor: int) -> np.ndarray:
+    if factor == 1:
+        return image
+    m, c, h, w = image.shape
+    return image.reshape(m, c, h // factor, factor, w // factor, factor).mean(axis=(3, 5))
+
+
+class SceneTokenizer(nn.Module):
+    """The CVQ-VAE behind the run's image downsampling: ``encode(image [B,C,H,W], traj) -> codes [B,h,w]``."""
+
+    def __init__(self, model: "cvqvae.CVQVAE", image_downsample: int):
+        super().__init__()
+        self.model = model
+        self.factor = image_downsample
+        self.config = model.config
+
+    @torch.no_grad()
+    def encode(self, image: torch.Tensor, traj: torch.Tensor) -> torch.Tensor:
+        return self.model.encode(_downsample(image, self.factor), traj)
 
 
 def build_vla(cfg: dict, image_shape, n_codes: int, codebook_size: int, horizon: int) -> CompactVLA:
@@ -382,11 +411,12 @@ def _vla_predict(vla: CompactVLA, data: ModelData, cfg: dict, device, batch: int
 
 def _stage_tokenizer(cfg, data, rt, run, progress):
     tcfg = cfg["tokenizer"]
-    images, segs, trajs = data.image, data.seg, data.trajectory
+    f = tcfg["image_downsample"]
+    images, segs, trajs = _img_downsample(data.image, f), _seg_downsample(data.seg, f), data.trajectory
     if cfg["data"]["use_risky"] and data.has_risky.any():
         r = data.has_risky
-        images = np.concatenate([images, data.risky_image[r]])
-        segs = np.concatenate([segs, data.risky_seg[r]])
+        images = np.concatenate([images, _img_downsample(data.risky_image[r], f)])
+        segs = np.concatenate([segs, _seg_downsample(data.risky_seg[r], f)])
         trajs = np.concatenate([trajs, data.risky_trajectory[r]])
     bar = _Bar(progress, "tokenizer (CVQ-VAE)", 1)
     model, history = cvqvae.train_cvqvae(images, segs, trajs, _tokenizer_config(cfg, data), tcfg["steps"],
@@ -394,14 +424,15 @@ def _stage_tokenizer(cfg, data, rt, run, progress):
     bar.step(history[-1]["total"] if history else None)
     metrics = cvqvae.evaluate(model, images, segs, trajs)
     rows = [{"step": i, **h} for i, h in enumerate(history)]
-    return {"state_dict": model.state_dict(), "tokenizer_config": asdict(model.config),
-            "metrics": metrics}, rows, model
+    return {"state_dict": model.state_dict(), "tokenizer_config": asdict(model.config), "image_downsample": f,
+            "metrics": metrics}, [{**row, **({"train_" + k: v for k, v in metrics.items()} if i == len(rows) - 1 else {})}
+                                  for i, row in enumerate(rows)], SceneTokenizer(model, f)
 
 
-def _load_tokenizer(blob) -> Any:
+def _load_tokenizer(blob) -> SceneTokenizer:
     model = cvqvae.CVQVAE(cvqvae.CVQVAEConfig(**blob["tokenizer_config"]))
     model.load_state_dict(blob["state_dict"])
-    return model.eval()
+    return SceneTokenizer(model.eval(), int(blob["image_downsample"])).eval()
 
 
 def _vla_targets(tok, data: ModelData, layout: TokenLayout, device):

@@ -74,9 +74,9 @@ class TokenLayout:
     codebook_size: int
     horizon: int = 6
     action_bins: int = 21
-    waypoint_bins: int = 161
-    x_range_m: tuple[float, float] = (-2.0, 38.0)
-    y_range_m: tuple[float, float] = (-10.0, 10.0)
+    waypoint_bins: int = 193
+    x_range_m: tuple[float, float] = (-2.0, 46.0)
+    y_range_m: tuple[float, float] = (-24.0, 24.0)
 
     @property
     def length(self) -> int:
