@@ -1,0 +1,52 @@
+"""``vdrive-eval gt``: ground-truth files from nuScenes tables."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from vdrive_eval.io.splits import SPLIT_NAMES
+
+
+@click.group()
+def gt():
+    """Ground-truth files (format vdrive-eval/groundtruth, see METRICS.md).
+
+    \b
+    Example:
+      vdrive-eval gt build --dataroot /data/nuscenes --version v1.0-mini --split mini_val --out gt.json
+    """
+
+
+@gt.command("build")
+@click.option("--dataroot", type=click.Path(path_type=Path), required=True,
+              help="nuScenes dataroot: holds VERSION/scene.json, sample.json, ...")
+@click.option("--version", "version", default="v1.0-mini", show_default=True, help="nuScenes version folder.")
+@click.option("--split", type=click.Choice(SPLIT_NAMES), default="all", show_default=True,
+              help="Official scene split (devkit lists) or all scenes in the tables.")
+@click.option("--frame", type=click.Choice(["ego", "lidar_top"]), default="ego", show_default=True,
+              help="Frame of every position: ego (x forward, y left) or lidar_top (x right, y forward).")
+@click.option("--decimals", type=click.IntRange(0, 12), default=6, show_default=True,
+              help="Round positions, headings and ego status to this many decimals.")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="Output JSON file.")
+def build(dataroot, version, split, frame, decimals, out):
+    """Extract planning ground truth (ego future, command, agents) per keyframe sample.
+
+    Reads the tables with plain JSON (nuscenes-devkit is not needed) and follows UniAD/VAD:
+    6 future keyframes at 2 Hz, validity past the scene end, the command from the last valid
+    LIDAR_TOP point (+/-2 m), every agent annotated now or at a future keyframe.
+
+    \b
+    Example:
+      vdrive-eval gt build --dataroot /data/nuscenes --version v1.0-mini --split mini_val --out gt.json
+      vdrive-eval gt build --dataroot synth_data --split val --frame lidar_top --out gt_lidar.json
+    """
+    from vdrive_eval.io.nuscenes import build_groundtruth, write_groundtruth  # noqa: PLC0415
+
+    result = build_groundtruth(dataroot, version, split=split, frame=frame, progress=True, decimals=decimals)
+    write_groundtruth(result, out)
+    n_agents = sum(len(s["agents"]) for s in result["samples"])
+    n_scenes = len({s["scene"] for s in result["samples"]})
+    click.echo(f"wrote {out}: {len(result['samples'])} samples from {n_scenes} scenes ({split}), "
+               f"{n_agents} agent entries, frame {frame}")

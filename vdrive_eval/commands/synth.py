@@ -1,0 +1,49 @@
+"""``vdrive-eval synth``: write a deterministic synthetic nuScenes-format dataset."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from vdrive_eval.errors import input_error
+
+
+@click.command()
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Dataroot to write: OUT/<version>/*.json (13 nuScenes tables + vdrive_world.json), OUT/maps/.")
+@click.option("--scenes", "n_scenes", type=click.IntRange(min=1), required=True, help="Number of scenes.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Random seed; the same seed gives the same files.")
+@click.option("--version", "version", default="v1.0-mini", show_default=True, help="nuScenes version folder name.")
+@click.option("--val-fraction", type=click.FloatRange(0.0, 1.0), default=0.25, show_default=True,
+              help="Fraction of scenes named after nuScenes val scenes (the rest get train names).")
+@click.option("--camera", is_flag=True,
+              help="Afterwards render the front camera (vdrive_eval.synth.camera.render_camera).")
+def synth(out, n_scenes, seed, version, val_fraction, camera):
+    """Write a synthetic world as nuScenes tables that nuscenes-devkit loads.
+
+    Scenes drive straight, along curves, turn left/right at intersections, stop behind a braking
+    car or for a crossing pedestrian and change lanes, among cars, trucks, buses, pedestrians,
+    cyclists, parked vehicles, cones and barriers. Val scenes carry official val names
+    (scene-0103 and scene-0916 first), so --split val / mini_val select them.
+
+    \b
+    Example:
+      vdrive-eval synth --out synth_data --scenes 32 --seed 0
+      vdrive-eval gt build --dataroot synth_data --split val --out gt.json
+    """
+    from vdrive_eval.synth.dataset import write_dataset  # noqa: PLC0415
+
+    info = write_dataset(out, n_scenes, seed=seed, version=version, val_fraction=val_fraction)
+    click.echo(f"wrote {info.folder}: {info.n_scenes} scenes ({info.n_val_scenes} val), {info.n_samples} samples, "
+               f"{info.n_instances} instances, {info.n_annotations} annotations")
+    if camera:
+        try:
+            from vdrive_eval.synth.camera import render_camera  # noqa: PLC0415
+        except ModuleNotFoundError as exc:
+            if exc.name != "vdrive_eval.synth.camera":
+                raise
+            raise input_error("--camera needs vdrive_eval.synth.camera (issue 6), which is not installed yet; "
+                              "the tables were written without camera images", field="camera") from None
+        render_camera(out, version)
+        click.echo(f"rendered the camera for {info.folder}")

@@ -1,0 +1,379 @@
+"""Planning ground truth from nuScenes tables, read with plain ``json`` (no devkit at run time).
+
+``build_groundtruth(dataroot, version, split, frame)`` reads ``dataroot/<version>/*.json`` (scene,
+sample, sample_data, ego_pose, calibrated_sensor, sensor, sample_annotation, instance, category) and
+returns the ``vdrive-eval/groundtruth`` dict (issue 2, METRICS.md). Per keyframe sample, in the frame
+``F`` of the *current* sample (``ego``: the ego_pose frame, x forward, y left, origin at the rear axle;
+``lidar_top``: the LIDAR_TOP frame, x right, y forward), following UniAD/VAD:
+
+- ``ego_future`` [6, 3]: the future frame origin (ego: the future ego_pose; lidar_top: the future
+  LIDAR_TOP origin) at the next 6 keyframes, x, y and the ego's forward heading (0 straight ahead in
+  ``ego``, pi/2 in ``lidar_top``); rows past the scene end are [0, 0, 0] with ``ego_future_valid`` false.
+- ``command``: from the last *valid* future LIDAR_TOP origin in the current LIDAR_TOP frame: ``right``
+  if x >= 2 m, ``left`` if x <= -2 m, else ``straight`` (also when no step is valid), whatever ``F``.
+- ``ego_past`` [2, 2]: the frame origin at t-2 and t-1; at a scene start the missing ones are
+  extrapolated backwards at constant velocity (from the next step when t-1 is missing too; zeros in a
+  one-sample scene) and ``ego_past_valid`` says which are real.
+- ``ego_status``: ``vx, vy`` (m/s) = velocity of the frame origin in ``F``, the backward difference
+  (p(t) - p(t-1)) / (t - t_prev) of the keyframe ego poses (forward difference at a scene's first
+  sample); ``ax, ay`` (m/s^2) = second difference of the frame-origin positions over three
+  consecutive keyframes (t-2, t-1, t; else t-1, t, t+1; else t, t+1, t+2; zero when the scene has
+  fewer than 3), all expressed in ``F`` of the current sample; ``yaw_rate`` (rad/s) = wrapped change
+  of the ego heading over the same backward (else forward) difference as the velocity. Zero in a
+  one-sample scene.
+- ``agents``: every instance annotated at the current keyframe or at any of the next 6 keyframes of
+  the same scene, in order of first appearance: ``length_m``/``width_m`` from its first annotation in
+  that window, ``present`` [x, y, yaw] of the box centre (yaw = heading of the box's length axis) or
+  null, ``future`` 6 entries, null where the instance is not annotated at that keyframe (even if it is
+  annotated again later).
+
+All maths is 3-D (quaternions [w, x, y, z], ``ego_pose`` = ego -> global, ``calibrated_sensor`` =
+sensor -> ego), then x, y and the heading of the rotated x axis are kept.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from vdrive_eval.errors import input_error
+from vdrive_eval.io.files import read_json, write_text_atomic
+from vdrive_eval.io.splits import scene_filter
+from vdrive_eval.types import Frame
+
+GT_FORMAT = "vdrive-eval/groundtruth"
+GT_VERSION = 1
+HORIZON = 6
+DT_S = 0.5
+EGO_LENGTH_M = 4.084
+EGO_WIDTH_M = 1.85
+#: how far the ego box centre sits ahead of the LIDAR_TOP origin (UniAD / VAD), metres.
+LIDAR_FOOTPRINT_OFFSET_M = 0.5
+COMMAND_THRESHOLD_M = 2.0
+LIDAR_CHANNEL = "LIDAR_TOP"
+#: the tables the ground truth reads (a nuScenes folder has 13; the others are not needed here).
+REQUIRED_TABLES = ("scene", "sample", "sample_data", "ego_pose", "calibrated_sensor", "sensor",
+                   "sample_annotation", "instance", "category")
+
+
+def quaternion_matrix(q: Iterable[float]) -> np.ndarray:
+    """Rotation matrix [3, 3] of a quaternion [w, x, y, z] (normalised first)."""
+    w, x, y, z = np.asarray(list(q), dtype=np.float64) / np.linalg.norm(np.asarray(list(q), dtype=np.float64))
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def _quaternion_matrices(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices [N, 3, 3] of quaternions [N, 4] ([w, x, y, z], normalised first)."""
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], axis=1)
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+class _Tables:
+    """The tables, indexed by token, with lookups that raise InputError naming file, record, field."""
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+        self.rows: dict[str, list[dict[str, Any]]] = {}
+        self.by_token: dict[str, dict[str, dict[str, Any]]] = {}
+        for name in REQUIRED_TABLES:
+            path = folder / f"{name}.json"
+            if not path.exists():
+                raise input_error(f"missing nuScenes table (needed: {', '.join(REQUIRED_TABLES)})", path)
+            rows = read_json(path)
+            if not isinstance(rows, list):
+                raise input_error(f"expected a JSON list of records, got {type(rows).__name__}", path)
+            index: dict[str, dict[str, Any]] = {}
+            for i, rec in enumerate(rows):
+                if not isinstance(rec, dict) or not isinstance(rec.get("token"), str):
+                    raise input_error("record without a string 'token'", path, f"record #{i}", "token")
+                index[rec["token"]] = rec
+            self.rows[name] = rows
+            self.by_token[name] = index
+
+    def file(self, table: str) -> Path:
+        return self.folder / f"{table}.json"
+
+    def field(self, table: str, rec: dict[str, Any], name: str) -> Any:
+        try:
+            return rec[name]
+        except KeyError:
+            raise input_error("missing field", self.file(table), f"{table} {rec.get('token')!r}", name) from None
+
+    def ref(self, table: str, rec: dict[str, Any], name: str, target: str) -> dict[str, Any]:
+        """Follow ``rec[name]`` (a token) into table ``target``."""
+        token = self.field(table, rec, name)
+        try:
+            return self.by_token[target][token]
+        except (KeyError, TypeError):
+            raise input_error(f"refers to {token!r}, which is not in {target}.json", self.file(table),
+                              f"{table} {rec.get('token')!r}", name) from None
+
+    def vector(self, table: str, rec: dict[str, Any], name: str, n: int) -> list[float]:
+        v = self.field(table, rec, name)
+        if not isinstance(v, list) or len(v) != n or not all(isinstance(x, (int, float)) for x in v):
+            raise input_error(f"expected {n} numbers, got {v!r}", self.file(table),
+                              f"{table} {rec.get('token')!r}", name)
+        return v
+
+
+def _round(a: np.ndarray, decimals: int | None) -> list:
+    a = np.asarray(a, dtype=np.float64)
+    return (a if decimals is None else np.round(a, decimals)).tolist()
+
+
+def _scene_samples(t: _Tables, scene: dict[str, Any]) -> list[dict[str, Any]]:
+    """The keyframe samples of a scene, walked from ``first_sample_token`` along ``next``."""
+    out, seen = [], set()
+    sample = t.ref("scene", scene, "first_sample_token", "sample")
+    while True:
+        if sample["token"] in seen:
+            raise input_error("the 'next' chain loops back", t.file("sample"), f"sample {sample['token']!r}", "next")
+        seen.add(sample["token"])
+        out.append(sample)
+        nxt = t.field("sample", sample, "next")
+        if nxt == "":
+            return out
+        sample = t.ref("sample", sample, "next", "sample")
+
+
+def _lidar_keyframes(t: _Tables) -> dict[str, dict[str, Any]]:
+    """sample token -> its keyframe LIDAR_TOP sample_data record."""
+    channel_of_calib: dict[str, str] = {}
+    for calib in t.rows["calibrated_sensor"]:
+        channel_of_calib[calib["token"]] = t.field("sensor", t.ref("calibrated_sensor", calib, "sensor_token", "sensor"),
+                                                   "channel")
+    out: dict[str, dict[str, Any]] = {}
+    for sd in t.rows["sample_data"]:
+        calib = sd.get("calibrated_sensor_token")
+        if calib not in channel_of_calib:
+            t.ref("sample_data", sd, "calibrated_sensor_token", "calibrated_sensor")  # raises
+        if channel_of_calib[calib] == LIDAR_CHANNEL and t.field("sample_data", sd, "is_key_frame"):
+            out[t.field("sample_data", sd, "sample_token")] = sd
+    return out
+
+
+def _scene_groundtruth(t: _Tables, scene: dict[str, Any], lidar_sd: dict[str, dict[str, Any]],
+                       anns_of_sample: dict[str, list[dict[str, Any]]], category_of_instance: dict[str, str],
+                       frame: Frame, decimals: int | None) -> list[dict[str, Any]]:
+    samples = _scene_samples(t, scene)
+    n = len(samples)
+    scene_name = t.field("scene", scene, "name")
+    r_e, t_e, r_c, t_c, stamps = [], [], [], [], []
+    for s in samples:
+        sd = lidar_sd.get(s["token"])
+        if sd is None:
+            raise input_error(f"no keyframe {LIDAR_CHANNEL} sample_data refers to this sample",
+                              t.file("sample"), f"sample {s['token']!r}")
+        pose = t.ref("sample_data", sd, "ego_pose_token", "ego_pose")
+        calib = t.ref("sample_data", sd, "calibrated_sensor_token", "calibrated_sensor")
+        r_e.append(t.vector("ego_pose", pose, "rotation", 4))
+        t_e.append(t.vector("ego_pose", pose, "translation", 3))
+        r_c.append(t.vector("calibrated_sensor", calib, "rotation", 4))
+        t_c.append(t.vector("calibrated_sensor", calib, "translation", 3))
+        stamp = t.field("sample", s, "timestamp")
+        if not isinstance(stamp, int):
+            raise input_error(f"expected an integer (microseconds), got {stamp!r}", t.file("sample"),
+                              f"sample {s['token']!r}", "timestamp")
+        stamps.append(stamp)
+    R_e = _quaternion_matrices(np.array(r_e, float))          # ego -> global   [n, 3, 3]
+    T_e = np.array(t_e, float)                                # [n, 3]
+    R_c = _quaternion_matrices(np.array(r_c, float))          # lidar -> ego    [n, 3, 3]
+    T_c = np.array(t_c, float)
+    R_l = R_e @ R_c                                           # lidar -> global
+    T_l = np.einsum("nij,nj->ni", R_e, T_c) + T_e
+    R_f, T_f = (R_e, T_e) if frame == Frame.EGO else (R_l, T_l)
+    forward = R_e[:, :, 0]                                    # ego +x axis in global [n, 3]
+    ts = np.array(stamps, dtype=np.float64) * 1e-6
+
+    def in_frame(k: int, p: np.ndarray) -> np.ndarray:        # global points [..., 3] -> F_k
+        return (p - T_f[k]) @ R_f[k]
+
+    def heading(k: int, axis: np.ndarray) -> np.ndarray:      # global directions [..., 3] -> yaw in F_k
+        d = axis @ R_f[k]
+        return np.arctan2(d[..., 1], d[..., 0])
+
+    # annotations of this scene as arrays
+    ann_k, ann_inst, centres, axes, sizes = [], [], [], [], []
+    for k, s in enumerate(samples):
+        seen: set[str] = set()
+        for a in anns_of_sample.get(s["token"], ()):
+            inst = t.field("sample_annotation", a, "instance_token")
+            if inst in seen:
+                raise input_error(f"instance {inst!r} is annotated twice in sample {s['token']!r}",
+                                  t.file("sample_annotation"), f"sample_annotation {a['token']!r}", "instance_token")
+            seen.add(inst)
+            if inst not in category_of_instance:
+                t.ref("sample_annotation", a, "instance_token", "instance")  # raises
+            ann_k.append(k)
+            ann_inst.append(inst)
+            centres.append(t.vector("sample_annotation", a, "translation", 3))
+            axes.append(t.vector("sample_annotation", a, "rotation", 4))
+            sizes.append(t.vector("sample_annotation", a, "size", 3))
+    ann_k_arr = np.array(ann_k, dtype=np.int64)
+    centres_arr = np.array(centres, float).reshape(-1, 3)
+    axes_arr = _quaternion_matrices(np.array(axes, float))[:, :, 0] if axes else np.zeros((0, 3))
+    sizes_arr = np.array(sizes, float).reshape(-1, 3)
+
+    out = []
+    for k, s in enumerate(samples):
+        steps = np.arange(1, HORIZON + 1)
+        valid = k + steps < n
+        idx = np.minimum(k + steps, n - 1)
+        fut_xy = in_frame(k, T_f[idx])[:, :2]
+        fut_yaw = heading(k, forward[idx])
+        fut = np.column_stack([fut_xy, fut_yaw])
+        fut[~valid] = 0.0
+        # command: last valid future LIDAR_TOP origin in the current LIDAR_TOP frame
+        command = "straight"
+        if valid.any():
+            last = k + int(steps[valid][-1])
+            x_lat = float(((T_l[last] - T_l[k]) @ R_l[k])[0])
+            command = "right" if x_lat >= COMMAND_THRESHOLD_M else "left" if x_lat <= -COMMAND_THRESHOLD_M else "straight"
+        # past positions of the frame origin (the current one is the origin itself)
+        def pos(j: int) -> np.ndarray:
+            return in_frame(k, T_f[j])[:2]
+        p1 = pos(k - 1) if k >= 1 else (-pos(k + 1) if n > 1 else np.zeros(2))
+        p2 = pos(k - 2) if k >= 2 else 2 * p1
+        # ego status from keyframe differences, in F_k
+        if n == 1:
+            vel, acc, yaw_rate = np.zeros(2), np.zeros(2), 0.0
+        else:
+            a_, b_ = (k - 1, k) if k >= 1 else (k, k + 1)
+            dt = ts[b_] - ts[a_]
+            if dt <= 0:
+                raise input_error(f"timestamps do not increase along the scene ({dt * 1e6:.0f} us)",
+                                  t.file("sample"), f"sample {samples[b_]['token']!r}", "timestamp")
+            vel = (pos(b_) - pos(a_)) / dt
+            yaw_rate = float(_wrap(heading(k, forward[b_]) - heading(k, forward[a_])) / dt)
+            if n >= 3:
+                c0 = max(k - 2, 0)  # (t-2, t-1, t); at k = 1 (t-1, t, t+1); at k = 0 (t, t+1, t+2)
+                q0, q1, q2 = pos(c0), pos(c0 + 1), pos(c0 + 2)
+                d1, d2 = ts[c0 + 1] - ts[c0], ts[c0 + 2] - ts[c0 + 1]
+                acc = ((q2 - q1) / d2 - (q1 - q0) / d1) / ((d1 + d2) / 2)
+            else:
+                acc = np.zeros(2)
+        # agents in the window k .. k+HORIZON
+        agents = []
+        sel = np.flatnonzero((ann_k_arr >= k) & (ann_k_arr <= k + HORIZON))
+        if len(sel):
+            a_xy = in_frame(k, centres_arr[sel])[:, :2]
+            a_yaw = heading(k, axes_arr[sel])
+            a_pose = np.column_stack([a_xy, a_yaw])
+            a_pose_l = _round(a_pose, decimals)
+            slot: dict[str, dict[str, Any]] = {}
+            for row, i in enumerate(sel):
+                inst = ann_inst[i]
+                entry = slot.get(inst)
+                if entry is None:
+                    entry = {"instance": inst, "category": category_of_instance[inst],
+                             "length_m": float(sizes_arr[i, 1]), "width_m": float(sizes_arr[i, 0]),
+                             "present": None, "future": [None] * HORIZON}
+                    slot[inst] = entry
+                    agents.append(entry)
+                step = int(ann_k_arr[i]) - k
+                if step == 0:
+                    entry["present"] = a_pose_l[row]
+                else:
+                    entry["future"][step - 1] = a_pose_l[row]
+        calib_yaw = float(np.arctan2(R_c[k][1, 0], R_c[k][0, 0]))
+        out.append({
+            "token": s["token"], "scene": scene_name, "timestamp_us": stamps[k],
+            "lidar_to_ego": {"x": float(T_c[k, 0]), "y": float(T_c[k, 1]), "yaw": calib_yaw},
+            "command": command,
+            "ego_future": _round(fut, decimals), "ego_future_valid": valid.tolist(),
+            "ego_past": _round(np.stack([p2, p1]), decimals), "ego_past_valid": [k >= 2, k >= 1],
+            "ego_status": dict(zip(("vx", "vy", "ax", "ay", "yaw_rate"),
+                                   _round(np.array([vel[0], vel[1], acc[0], acc[1], yaw_rate]), decimals))),
+            "agents": agents,
+        })
+    return out
+
+
+def build_groundtruth(dataroot: str | os.PathLike, version: str, split: str = "all", frame: Frame | str = "ego",
+                      progress: bool = False, decimals: int | None = None) -> dict[str, Any]:
+    """The ground-truth dict (format ``vdrive-eval/groundtruth`` v1) of the scenes of ``split``.
+
+    ``split``: ``all`` or an official split name (:mod:`vdrive_eval.io.splits`); ``frame``: ``ego`` or
+    ``lidar_top``; ``decimals``: round every position, heading and status value (None: full
+    precision). Raises InputError for a missing folder or table, a broken token reference, an unknown
+    split or frame, or a split that selects no scene of the tables.
+    """
+    try:
+        frame = Frame(frame)
+    except ValueError:
+        raise input_error(f"unknown frame {frame!r}; expected ego or lidar_top", field="frame") from None
+    wanted = scene_filter(split)
+    root = Path(dataroot)
+    if not root.is_dir():
+        raise input_error("dataroot folder not found", root)
+    folder = root / version
+    if not folder.is_dir():
+        present = sorted(p.name for p in root.iterdir() if p.is_dir() and (p / "scene.json").exists())
+        raise input_error(f"version folder not found (versions here: {', '.join(present) or 'none'})", folder)
+    t = _Tables(folder)
+    lidar_sd = _lidar_keyframes(t)
+    anns_of_sample: dict[str, list[dict[str, Any]]] = {}
+    for a in t.rows["sample_annotation"]:
+        sample_token = a.get("sample_token")
+        if sample_token not in t.by_token["sample"]:
+            t.ref("sample_annotation", a, "sample_token", "sample")  # raises
+        anns_of_sample.setdefault(sample_token, []).append(a)
+    category_of_instance = {}
+    for inst in t.rows["instance"]:
+        category_of_instance[inst["token"]] = t.field(
+            "category", t.ref("instance", inst, "category_token", "category"), "name")
+    scenes = [sc for sc in t.rows["scene"] if wanted is None or t.field("scene", sc, "name") in wanted]
+    if not scenes:
+        raise input_error(f"split {split!r} selects none of the {len(t.rows['scene'])} scenes in scene.json",
+                          t.file("scene"), field="name")
+    samples: list[dict[str, Any]] = []
+    if progress:
+        from rich.progress import Progress
+
+        with Progress(transient=True) as bar:
+            task = bar.add_task("ground truth", total=len(scenes))
+            for sc in scenes:
+                samples += _scene_groundtruth(t, sc, lidar_sd, anns_of_sample, category_of_instance, frame, decimals)
+                bar.advance(task)
+    else:
+        for sc in scenes:
+            samples += _scene_groundtruth(t, sc, lidar_sd, anns_of_sample, category_of_instance, frame, decimals)
+    if frame == Frame.EGO:
+        mean_x = float(np.mean([s["lidar_to_ego"]["x"] for s in samples]))
+        offset = round(LIDAR_FOOTPRINT_OFFSET_M + mean_x, 3)
+    else:
+        offset = LIDAR_FOOTPRINT_OFFSET_M
+    return {"format": GT_FORMAT, "version": GT_VERSION, "frame": frame.value, "dt_s": DT_S, "horizon": HORIZON,
+            "ego": {"length_m": EGO_LENGTH_M, "width_m": EGO_WIDTH_M, "footprint_offset_m": offset},
+            "source": {"nuscenes_version": version, "split": split},
+            "samples": samples}
+
+
+def groundtruth_text(gt: dict[str, Any]) -> str:
+    """Strict JSON text of a ground-truth dict, one sample per line (compact and diff-friendly)."""
+    head = {k: v for k, v in gt.items() if k != "samples"}
+    head_text = json.dumps(head, separators=(",", ":"), allow_nan=False)
+    lines = [json.dumps(s, separators=(",", ":"), allow_nan=False) for s in gt.get("samples", [])]
+    return head_text[:-1] + ',"samples":[\n' + ",\n".join(lines) + "\n]}\n"
+
+
+def write_groundtruth(gt: dict[str, Any], path: str | os.PathLike) -> Path:
+    """Write ``gt`` atomically as strict JSON (see :func:`groundtruth_text`)."""
+    return write_text_atomic(path, groundtruth_text(gt))
