@@ -161,3 +161,28 @@ def test_unknown_format_is_usage_error(files):
     tmp, gpt, _ = files
     result = run("--from", "sparsedrive", gpt, "--out", tmp / "o.json")
     assert result.exit_code == 2 and "Invalid value for '--from'" in result.output
+
+
+def test_openloop_input_format_and_convert_agree_with_native(tmp_path):
+    """openloop --input-format reads the foreign file; convert + openloop gives the same numbers."""
+    from tests.conftest import shared_path
+
+    gt = shared_path("data", "openloop-reference", "gt.json")
+    native_path = shared_path("data", "openloop-reference", "preds.json")
+    native = json.loads(native_path.read_text())
+    gpt = tmp_path / "gpt.pkl"
+    gpt.write_bytes(pickle.dumps({tok: np.array(p["trajectory"]) for tok, p in native["predictions"].items()}))
+    converted = tmp_path / "converted.json"
+    assert run("--from", "gpt-driver", gpt, "--out", converted, "--gt", gt).exit_code == 0
+
+    def metrics(*args):
+        result = CliRunner().invoke(main, ["openloop", *map(str, args), "--gt", str(gt), "--protocol", "vdrive",
+                                           "--format", "json"])
+        assert result.exit_code == 0, result.output
+        return json.loads(result.output)["metrics"]
+
+    want = metrics(native_path)
+    for got in (metrics(gpt, "--input-format", "gpt-driver"), metrics(converted)):
+        assert got.keys() == want.keys()
+        for key, value in want.items():
+            assert got[key] == pytest.approx(value, abs=1e-9), key
