@@ -1,0 +1,51 @@
+"""``vdrive-eval check``: the CI regression gate (exit 1 when a headline metric got worse than its tolerance)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+
+@click.command()
+@click.argument("metrics", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--baseline", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Committed metric JSON of the reference run (same protocol).")
+@click.option("--tolerance", "tolerances", multiple=True, metavar="[KEY=]VALUE[%]",
+              help="Allowed worsening: absolute (0.01) or relative to the baseline (2%); KEY may be a glob "
+                   "(l2_*). Repeatable; without KEY it applies to every metric. Defaults: l2_* 0.005 m, "
+                   "collision_* 0.02 pp, driving_score 0.5, success_rate_pct 0.5, efficiency 1%, comfortness 0.5, "
+                   "abilities 1 pp.")
+@click.option("--update", is_flag=True, help="After printing the diff, rewrite BASELINE (atomically) with METRICS; exit 0.")
+@click.option("--format", "fmt", type=click.Choice(["table", "markdown", "json"]), default="table", show_default=True)
+def check(metrics, baseline, tolerances, update, fmt):
+    """Compare METRICS with BASELINE: exit 1 on a regression, 0 otherwise, 2 on unusable input.
+
+    Both files are 'vdrive-eval openloop --format json' (or closedloop) outputs; files produced under
+    different protocols are refused. The table shows, per metric, which direction is better.
+
+    \b
+    Examples:
+      vdrive-eval openloop predictions/ego_mlp.json --format json --out m.json
+      vdrive-eval check m.json --baseline benchmarks/baselines/ego_mlp.vdrive.json
+      vdrive-eval check m.json --baseline base.json --tolerance l2_avg_m=0.02 --tolerance 'collision_*=5%'
+      vdrive-eval check m.json --baseline base.json --update
+    """
+    from vdrive_eval.io.files import write_json_atomic  # noqa: PLC0415
+    from vdrive_eval.report.gate import check_metrics, parse_tolerance, render_check  # noqa: PLC0415
+    from vdrive_eval.report.metrics_file import load_metrics, protocol_label  # noqa: PLC0415
+
+    current = load_metrics(metrics)
+    tols = [parse_tolerance(t) for t in tolerances]
+    if update and not baseline.exists():
+        write_json_atomic(baseline, current)
+        click.echo(f"created baseline {baseline} ({protocol_label(current)})", err=True)
+        return
+    result = check_metrics(current, load_metrics(baseline), tols)
+    click.echo(render_check(result, fmt), nl=False)
+    if update:
+        write_json_atomic(baseline, current)
+        click.echo(f"updated baseline {baseline}", err=True)
+        return
+    sys.exit(0 if result["passed"] else 1)

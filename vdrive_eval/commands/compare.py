@@ -1,0 +1,54 @@
+"""``vdrive-eval compare``: paired comparison of two planners with scene-bootstrap CIs and a permutation test."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from vdrive_eval.commands._common import emit, gt_options, resolve_groundtruth
+from vdrive_eval.config import DEFAULT_PROTOCOL
+from vdrive_eval.report.compare import FORMATS
+
+
+@click.command()
+@click.argument("pred_a", type=click.Path(path_type=Path))
+@click.argument("pred_b", type=click.Path(path_type=Path))
+@gt_options
+@click.option("--protocol", default=DEFAULT_PROTOCOL, show_default=True, help="Metric convention (vdrive-eval protocols).")
+@click.option("--bootstrap", "n_bootstrap", type=click.IntRange(min=0), default=1000, show_default=True,
+              help="Scene resamples for the confidence intervals.")
+@click.option("--permutations", "n_permutations", type=click.IntRange(min=0), default=1000, show_default=True,
+              help="Sign flips for the paired test.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--top", "n_top", type=click.IntRange(min=0), default=10, show_default=True,
+              help="List this many samples where the two differ most.")
+@click.option("--allow-missing", is_flag=True, help="Compare on the samples both have predictions for.")
+@click.option("--format", "fmt", type=click.Choice(FORMATS), default="table", show_default=True)
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), help="Write here (atomically) instead of stdout.")
+def compare(pred_a, pred_b, gt_path, dataroot, nusc_version, split, protocol, n_bootstrap, n_permutations, seed,
+            n_top, allow_missing, fmt, out):
+    """Is B really better than A? Paired comparison on the same samples.
+
+    For every headline metric: B - A with a 95% bootstrap interval that resamples whole scenes, a
+    paired sign-flip permutation p-value over scenes, how many samples each planner wins, and the
+    samples where they differ most. Seeded: the same inputs and --seed give the same numbers.
+
+    \b
+    Examples:
+      vdrive-eval compare predictions/constant_velocity.json predictions/ego_mlp.json
+      vdrive-eval compare a.json b.json --gt gt.json --protocol uniad --format json --out cmp.json
+    """
+    from vdrive_eval.config import load_protocol  # noqa: PLC0415
+    from vdrive_eval.io.predictions import load_predictions  # noqa: PLC0415
+    from vdrive_eval.report.compare import compare as run_compare, render_comparison  # noqa: PLC0415
+    from vdrive_eval.report.progress import progress_bar  # noqa: PLC0415
+
+    proto = load_protocol(protocol)
+    gt = resolve_groundtruth(gt_path, dataroot, nusc_version, split)
+    a = load_predictions(pred_a, horizon=gt.horizon)
+    b = load_predictions(pred_b, horizon=gt.horizon)
+    with progress_bar("bootstrap + permutations") as progress:
+        result = run_compare(a, b, gt, proto, allow_missing=allow_missing, n_bootstrap=n_bootstrap,
+                             n_permutations=n_permutations, seed=seed, n_top=n_top, progress=progress)
+    emit(render_comparison(result, fmt), out)

@@ -1,0 +1,70 @@
+"""``vdrive-eval table``: the paper's Table 1 (open loop) or Tables 2 and 3 (closed loop) with your rows."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from vdrive_eval.commands._common import emit, gt_options, resolve_groundtruth
+from vdrive_eval.config import DEFAULT_PROTOCOL
+from vdrive_eval.report.tables import FORMATS
+
+
+@click.command()
+@click.argument("kind", type=click.Choice(["openloop", "closedloop"]))
+@click.option("--method", "methods", multiple=True, metavar="LABEL=PATH",
+              help="Evaluate this method: a predictions file (openloop) or a Bench2Drive results folder/file "
+                   "(closedloop). Repeatable.")
+@click.option("--metrics", "metrics", multiple=True, metavar="LABEL=METRICS.json",
+              help="A saved 'openloop/closedloop --format json' output instead of evaluating. Repeatable.")
+@gt_options
+@click.option("--protocol", default=DEFAULT_PROTOCOL, show_default=True, help="Open-loop protocol for --method.")
+@click.option("--routes", type=click.Path(exists=True, dir_okay=False),
+              help="Closed loop: the route XML the results were run on (bench2drive220.xml).")
+@click.option("--ability-mode", default="v003", show_default=True, help="Closed loop: v003, v004 or strict.")
+@click.option("--published/--no-published", default=True, show_default=True,
+              help="Print the paper's published rows above yours.")
+@click.option("--format", "fmt", type=click.Choice(FORMATS), default="markdown", show_default=True,
+              help="latex is a complete booktabs document; latex-fragment only the table environments.")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), help="Write here (atomically) instead of stdout.")
+def table(kind, methods, metrics, gt_path, dataroot, nusc_version, split, protocol, routes, ability_mode,
+          published, fmt, out):
+    """Render the paper's tables with your methods' rows below the published ones.
+
+    The best value of each column is bold; a footnote names your rows' protocol and marks published
+    rows whose metric convention differs (†) or is unknown (‡). See METRICS.md for the conventions.
+
+    \b
+    Examples:
+      vdrive-eval table openloop --method "Ours=predictions/ego_mlp.json" --format latex --out table1.tex
+      vdrive-eval table openloop --metrics Ours=metrics.json --format markdown
+      vdrive-eval table closedloop --method "Ours=results/" --routes bench2drive220.xml --format latex
+    """
+    from vdrive_eval.report.inputs import check_unique, openloop_summaries, parse_labelled, saved_summaries  # noqa: PLC0415
+    from vdrive_eval.report.tables import closedloop_tables, openloop_table, render  # noqa: PLC0415
+
+    to_eval = parse_labelled(methods, "--method")
+    saved = parse_labelled(metrics, "--metrics")
+    check_unique([lab for lab, _ in to_eval + saved])
+    rows = []
+    if kind == "openloop":
+        if to_eval:
+            from vdrive_eval.config import load_protocol  # noqa: PLC0415
+
+            gt = resolve_groundtruth(gt_path, dataroot, nusc_version, split)
+            rows += openloop_summaries(to_eval, gt, load_protocol(protocol), notify=lambda m: click.echo(m, err=True))
+        rows += saved_summaries(saved)
+        tables = [openloop_table(rows, published=published)]
+    else:
+        from vdrive_eval.closedloop import evaluate_closedloop  # noqa: PLC0415
+
+        for label, path in to_eval:
+            click.echo(f"evaluating {label} ({path})", err=True)
+            rows.append((label, evaluate_closedloop([path], routes=routes, ability_mode=ability_mode, method=label)))
+        rows += saved_summaries(saved)
+        tables = closedloop_tables(rows, published=published)
+    for label, s in rows:
+        if s["kind"] != kind:
+            raise click.UsageError(f"{label}: holds {s['kind']} metrics, not {kind}")
+    emit(render(tables, fmt), out)

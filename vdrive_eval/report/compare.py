@@ -1,0 +1,274 @@
+"""Paired comparison of open-loop planners on the same samples, with scene-level uncertainty.
+
+Samples of one scene are correlated (consecutive keyframes of one drive), so both the confidence
+intervals and the test treat the **scene** as the unit:
+
+* **bootstrap CI** — draw ``S`` scenes with replacement from the ``S`` scenes both planners were
+  evaluated on, take all their samples (a scene drawn twice counts twice), recompute every metric
+  for both planners with :func:`vdrive_eval.evaluate.summarize` (so the protocol's own reduction
+  is used), and keep ``B - A``; the 95 % interval is the 2.5th and 97.5th percentile over
+  ``n_bootstrap`` draws (percentile bootstrap).
+* **paired sign-flip permutation test** — under the null hypothesis that A and B are
+  exchangeable within a scene, swapping the two planners' values in a random half of the scenes
+  leaves the distribution of ``B - A`` unchanged; the two-sided p-value is
+  ``(1 + #{|d_perm| >= |d_obs|}) / (1 + n_permutations)``.
+
+Both use one seeded ``numpy.random.Generator``, so results are reproducible. Per sample, ``L2`` is
+the mean of the counted per-step errors and ``collision`` the number of counted colliding steps.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from dataclasses import replace
+from typing import Any, Callable
+
+import numpy as np
+
+from vdrive_eval.config import Protocol
+from vdrive_eval.errors import input_error
+from vdrive_eval.evaluate import METRIC_KEYS, StepValues, step_values, summarize
+from vdrive_eval.io.groundtruth import GroundTruth
+from vdrive_eval.io.predictions import Predictions
+from vdrive_eval.report.metrics_file import OPENLOOP_METRICS
+
+COMPARE_FORMAT = "vdrive-eval/comparison"
+FORMATS = ("table", "json", "markdown")
+CONFIDENCE = 0.95
+Progress = Callable[[int, int], None] | None
+
+
+def _metric_vector(sv: StepValues, protocol: Protocol, rows: np.ndarray) -> np.ndarray:
+    m = summarize(sv, protocol, rows)["metrics"]
+    return np.array([np.nan if m[k] is None else m[k] for k in METRIC_KEYS], dtype=np.float64)
+
+
+def scene_groups(scenes: np.ndarray, rows: np.ndarray) -> list[np.ndarray]:
+    """Row indices (subset of ``rows``) of each scene, in order of first appearance."""
+    groups: dict[str, list[int]] = {}
+    for r in rows:
+        groups.setdefault(str(scenes[r]), []).append(int(r))
+    return [np.array(g, dtype=np.int64) for g in groups.values()]
+
+
+def bootstrap_metrics(svs: list[StepValues], protocol: Protocol, groups: list[np.ndarray], n_bootstrap: int,
+                      rng: np.random.Generator, progress: Progress = None) -> np.ndarray:
+    """[n_bootstrap, len(svs), 8] metrics of every planner on the same scene resamples."""
+    out = np.empty((n_bootstrap, len(svs), len(METRIC_KEYS)))
+    s = len(groups)
+    for b in range(n_bootstrap):
+        rows = np.concatenate([groups[i] for i in rng.integers(0, s, s)])
+        for j, sv in enumerate(svs):
+            out[b, j] = _metric_vector(sv, protocol, rows)
+        if progress is not None:
+            progress(b + 1, n_bootstrap)
+    return out
+
+
+def _swap(a: StepValues, b: StepValues, flip: np.ndarray) -> tuple[StepValues, StepValues]:
+    f2 = flip[:, None]
+
+    def mix(x, y, f):
+        return np.where(f, y, x), np.where(f, x, y)
+
+    fields = {}
+    for name, f in (("l2", f2), ("l2_counted", f2), ("collision", f2), ("collision_counted", f2), ("included", flip)):
+        fields[name] = mix(getattr(a, name), getattr(b, name), f)
+    return (replace(a, **{k: v[0] for k, v in fields.items()}), replace(b, **{k: v[1] for k, v in fields.items()}))
+
+
+def permutation_pvalues(sv_a: StepValues, sv_b: StepValues, protocol: Protocol, groups: list[np.ndarray],
+                        observed: np.ndarray, n_permutations: int, rng: np.random.Generator,
+                        progress: Progress = None) -> np.ndarray:
+    """[8] two-sided sign-flip p-values of ``observed`` = metrics(B) - metrics(A) (NaN where undefined)."""
+    rows = np.concatenate(groups)
+    n = len(sv_a.included)
+    scene_of = np.full(n, -1)
+    for i, g in enumerate(groups):
+        scene_of[g] = i
+    extreme = np.zeros(len(METRIC_KEYS))
+    tol = 1e-12
+    for p in range(n_permutations):
+        flip_scene = rng.random(len(groups)) < 0.5
+        flip = np.zeros(n, dtype=bool)
+        flip[rows] = flip_scene[scene_of[rows]]
+        pa, pb = _swap(sv_a, sv_b, flip)
+        d = _metric_vector(pb, protocol, rows) - _metric_vector(pa, protocol, rows)
+        with np.errstate(invalid="ignore"):
+            extreme += np.abs(d) >= np.abs(observed) - tol
+        if progress is not None:
+            progress(p + 1, n_permutations)
+    pv = (1.0 + extreme) / (1.0 + n_permutations)
+    return np.where(np.isnan(observed), np.nan, pv)
+
+
+def per_sample_scores(sv: StepValues) -> tuple[np.ndarray, np.ndarray]:
+    """Per sample: mean counted L2 (m, NaN if none) and number of counted colliding steps."""
+    cnt = sv.l2_counted.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        l2 = np.where(cnt > 0, np.where(sv.l2_counted, sv.l2, 0.0).sum(axis=1) / np.maximum(cnt, 1), np.nan)
+    col = (sv.collision & sv.collision_counted).sum(axis=1)
+    return l2, col
+
+
+def _count(a: np.ndarray, b: np.ndarray, lower_is_better: bool = True, eps: float = 1e-9) -> dict[str, int]:
+    ok = ~(np.isnan(a) | np.isnan(b))
+    a, b = a[ok], b[ok]
+    a_better = (a < b - eps) if lower_is_better else (a > b + eps)
+    b_better = (b < a - eps) if lower_is_better else (b > a + eps)
+    return {"a_better": int(a_better.sum()), "b_better": int(b_better.sum()),
+            "ties": int((~a_better & ~b_better).sum())}
+
+
+def _none(x: float) -> float | None:
+    return None if x is None or not np.isfinite(x) else float(x)
+
+
+def compare_stepvalues(sv_a: StepValues, sv_b: StepValues, gt: GroundTruth, protocol: Protocol,
+                       method_a: str = "A", method_b: str = "B", n_bootstrap: int = 1000,
+                       n_permutations: int = 1000, seed: int = 0, n_top: int = 10,
+                       progress: Progress = None) -> dict[str, Any]:
+    """The comparison object (see the module docstring) of two evaluations of the same ground truth."""
+    common = sv_a.included & sv_b.included
+    rows = np.flatnonzero(common)
+    if len(rows) == 0:
+        raise input_error(f"{method_a} and {method_b} have no evaluated sample in common")
+    groups = scene_groups(gt.scenes, rows)
+    rng = np.random.default_rng(seed)
+    ma = _metric_vector(sv_a, protocol, rows)
+    mb = _metric_vector(sv_b, protocol, rows)
+    diff = mb - ma
+    total = n_bootstrap + n_permutations
+
+    def sub(offset: int) -> Progress:
+        return None if progress is None else (lambda done, _n: progress(offset + done, total))
+
+    boot = bootstrap_metrics([sv_a, sv_b], protocol, groups, n_bootstrap, rng, sub(0))
+    bd = boot[:, 1] - boot[:, 0]
+    alpha = (1.0 - CONFIDENCE) / 2.0
+    with np.errstate(invalid="ignore"):
+        lo = np.nanpercentile(bd, 100 * alpha, axis=0) if n_bootstrap else np.full(len(METRIC_KEYS), np.nan)
+        hi = np.nanpercentile(bd, 100 * (1 - alpha), axis=0) if n_bootstrap else np.full(len(METRIC_KEYS), np.nan)
+    pv = permutation_pvalues(sv_a, sv_b, protocol, groups, diff, n_permutations, rng, sub(n_bootstrap))
+
+    metrics = {}
+    for i, m in enumerate(OPENLOOP_METRICS):
+        better = None
+        if np.isfinite(diff[i]) and abs(diff[i]) > 1e-12:
+            better = method_b if diff[i] < 0 else method_a
+        metrics[m.key] = {"a": _none(ma[i]), "b": _none(mb[i]), "diff_b_minus_a": _none(diff[i]),
+                          "ci_low": _none(lo[i]), "ci_high": _none(hi[i]), "p_value": _none(pv[i]),
+                          "better": better, "lower_is_better": True}
+
+    l2a, cola = per_sample_scores(sv_a)
+    l2b, colb = per_sample_scores(sv_b)
+    counts = {"l2_mean_m": _count(l2a[rows], l2b[rows]),
+              "collision_steps": _count(cola[rows].astype(float), colb[rows].astype(float))}
+    d = np.abs(l2a[rows] - l2b[rows])
+    order = rows[np.argsort(-np.nan_to_num(d, nan=-1.0), kind="stable")[:n_top]]
+    top = [{"token": str(gt.tokens[r]), "scene": str(gt.scenes[r]), "command": str(gt.commands[r]),
+            "l2_a_m": _none(l2a[r]), "l2_b_m": _none(l2b[r]), "l2_diff_m": _none(l2b[r] - l2a[r]),
+            "collision_steps_a": int(cola[r]), "collision_steps_b": int(colb[r])} for r in order]
+    return {
+        "format": COMPARE_FORMAT, "version": 1, "method_a": method_a, "method_b": method_b,
+        "protocol": protocol.name, "protocol_version": protocol.version, "reduction": protocol.reduction,
+        "ground_truth": gt.source,
+        "n_samples_common": int(len(rows)), "n_scenes": len(groups),
+        "n_only_a": int((sv_a.included & ~sv_b.included).sum()), "n_only_b": int((sv_b.included & ~sv_a.included).sum()),
+        "confidence": CONFIDENCE, "n_bootstrap": n_bootstrap, "n_permutations": n_permutations, "seed": seed,
+        "bootstrap_unit": "scene", "test": "paired sign-flip permutation over scenes, two-sided",
+        "metrics": metrics, "per_sample_better": counts, "top_differences": top,
+    }
+
+
+def check_groundtruth(gt: GroundTruth, protocol: Protocol) -> None:
+    """InputError unless ``gt`` has the horizon and time step ``protocol`` needs (as :func:`evaluate` checks)."""
+    if gt.horizon != protocol.horizon:
+        raise input_error(f"horizon is {gt.horizon}, protocol {protocol.name!r} needs {protocol.horizon}",
+                          gt.source, field="horizon")
+    if abs(gt.dt_s - protocol.dt_s) > 1e-9:
+        raise input_error(f"dt_s is {gt.dt_s}, protocol {protocol.name!r} needs {protocol.dt_s}", gt.source,
+                          field="dt_s")
+
+
+def compare(preds_a: Predictions, preds_b: Predictions, gt: GroundTruth, protocol: Protocol,
+            allow_missing: bool = False, **kwargs: Any) -> dict[str, Any]:
+    """Evaluate both prediction sets on ``gt`` under ``protocol`` and compare them (see the module docstring)."""
+    check_groundtruth(gt, protocol)
+    sv_a = step_values(preds_a, gt, protocol, allow_missing)
+    sv_b = step_values(preds_b, gt, protocol, allow_missing)
+    a, b = kwargs.pop("method_a", preds_a.method), kwargs.pop("method_b", preds_b.method)
+    if a == b:
+        a, b = f"A ({a})", f"B ({b})"
+    return compare_stepvalues(sv_a, sv_b, gt, protocol, method_a=a, method_b=b, **kwargs)
+
+
+def _f(v: float | None, digits: int = 3) -> str:
+    return "n/a" if v is None else f"{v:.{digits}f}"
+
+
+def _p(v: float | None) -> str:
+    return "n/a" if v is None else (f"{v:.4f}" if v >= 1e-4 else f"{v:.1e}")
+
+
+def _lines(c: dict[str, Any]) -> tuple[list[str], list[list[str]], list[str], list[list[str]]]:
+    head = ["metric", c["method_a"], c["method_b"], "B - A", f"{int(c['confidence'] * 100)}% CI (scenes)", "p", "better"]
+    body = []
+    for m in OPENLOOP_METRICS:
+        r = c["metrics"][m.key]
+        body.append([f"{m.label} ({m.unit}) ↓", _f(r["a"]), _f(r["b"]), _f(r["diff_b_minus_a"]),
+                     f"[{_f(r['ci_low'])}, {_f(r['ci_high'])}]", _p(r["p_value"]), r["better"] or "tie"])
+    thead = ["token", "scene", "command", f"L2 {c['method_a']} (m)", f"L2 {c['method_b']} (m)",
+             f"col steps {c['method_a']}", f"col steps {c['method_b']}"]
+    tbody = [[t["token"], t["scene"], t["command"], _f(t["l2_a_m"]), _f(t["l2_b_m"]), str(t["collision_steps_a"]),
+              str(t["collision_steps_b"])] for t in c["top_differences"]]
+    return head, body, thead, tbody
+
+
+def _summary_lines(c: dict[str, Any]) -> list[str]:
+    pb = c["per_sample_better"]
+    return [f"protocol {c['protocol']}@v{c['protocol_version']}; {c['n_samples_common']} common samples in "
+            f"{c['n_scenes']} scenes (only {c['method_a']}: {c['n_only_a']}, only {c['method_b']}: {c['n_only_b']}); "
+            f"bootstrap {c['n_bootstrap']} scene resamples, {c['n_permutations']} sign-flip permutations, seed {c['seed']}",
+            f"samples with lower mean L2: {c['method_a']} {pb['l2_mean_m']['a_better']}, "
+            f"{c['method_b']} {pb['l2_mean_m']['b_better']}, equal {pb['l2_mean_m']['ties']}",
+            f"samples with fewer colliding steps: {c['method_a']} {pb['collision_steps']['a_better']}, "
+            f"{c['method_b']} {pb['collision_steps']['b_better']}, equal {pb['collision_steps']['ties']}"]
+
+
+def render_comparison(c: dict[str, Any], fmt: str) -> str:
+    """Render a comparison as ``table``, ``json`` or ``markdown``."""
+    if fmt == "json":
+        return json.dumps(c, indent=1, allow_nan=False) + "\n"
+    head, body, thead, tbody = _lines(c)
+    if fmt == "markdown":
+        out = [f"**{c['method_b']} vs {c['method_a']}**", "", *[s + "  " for s in _summary_lines(c)], "",
+               "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        out += ["| " + " | ".join(r) + " |" for r in body]
+        out += ["", "Samples where they differ most (mean L2):", "", "| " + " | ".join(thead) + " |",
+                "|" + "---|" * len(thead)]
+        out += ["| " + " | ".join(r) + " |" for r in tbody]
+        return "\n".join(out) + "\n"
+    if fmt == "table":
+        from rich.console import Console  # noqa: PLC0415
+        from rich.table import Table  # noqa: PLC0415
+
+        console = Console(file=io.StringIO(), width=140, color_system=None)
+        console.print(f"{c['method_b']} vs {c['method_a']} (B - A; negative = B lower)")
+        for s in _summary_lines(c):
+            console.print(s)
+        t = Table()
+        for i, h in enumerate(head):
+            t.add_column(h, justify="left" if i == 0 else "right")
+        for r in body:
+            t.add_row(*r)
+        console.print(t)
+        t2 = Table(title="samples where they differ most (mean L2)", title_justify="left")
+        for h in thead:
+            t2.add_column(h)
+        for r in tbody:
+            t2.add_row(*r)
+        console.print(t2)
+        return console.file.getvalue()
+    raise ValueError(f"unknown format {fmt!r}; expected one of {FORMATS}")

@@ -1,0 +1,144 @@
+"""The CI regression gate: compare every headline metric of a run with a committed baseline.
+
+A metric **regresses** when it is worse than the baseline by more than its tolerance, in the
+direction that is worse for it (higher L2 or collision; lower Driving Score, Success Rate,
+Efficiency, Comfortness or ability). A tolerance is absolute (``0.01``) or relative to the baseline
+value (``2%``). A metric that the baseline has and the run lacks (null) also fails. Two metric files
+are only compared when they were produced under the same protocol
+(:func:`vdrive_eval.report.metrics_file.protocol_label`).
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import io
+from dataclasses import dataclass
+from typing import Any
+
+from vdrive_eval.errors import input_error
+from vdrive_eval.report.metrics_file import headline, metrics_of, require_same_protocol
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    value: float
+    relative: bool = False
+
+    def allowed(self, baseline: float) -> float:
+        return self.value * abs(baseline) if self.relative else self.value
+
+    def __str__(self) -> str:
+        return f"{self.value * 100:g}%" if self.relative else f"{self.value:g}"
+
+
+#: pattern -> tolerance; the first matching pattern wins. Deterministic runs reproduce to ~1e-12, so
+#: these only absorb float noise and meaningless changes below the printed precision.
+DEFAULT_TOLERANCES: tuple[tuple[str, Tolerance], ...] = (
+    ("l2_*", Tolerance(0.005)),           # m
+    ("collision_*", Tolerance(0.02)),     # percentage points
+    ("driving_score", Tolerance(0.5)),
+    ("success_rate_pct", Tolerance(0.5)),
+    ("efficiency", Tolerance(0.01, relative=True)),
+    ("comfortness", Tolerance(0.5)),
+    ("*_pct", Tolerance(1.0)),            # abilities
+)
+
+
+def parse_tolerance(text: str) -> tuple[str, Tolerance]:
+    """``KEY=VALUE`` or ``VALUE`` (all metrics); VALUE is absolute or ends with ``%`` (relative)."""
+    key, _, val = text.rpartition("=")
+    key = key.strip() or "*"
+    val = val.strip()
+    rel = val.endswith("%")
+    try:
+        number = float(val[:-1] if rel else val)
+    except ValueError:
+        raise input_error(f"tolerance {text!r}: {val!r} is not a number (examples: 0.01, 2%, l2_avg_m=0.02)") from None
+    if not number >= 0:
+        raise input_error(f"tolerance {text!r} must be >= 0")
+    return key, Tolerance(number / 100.0 if rel else number, relative=rel)
+
+
+def tolerance_for(key: str, overrides: list[tuple[str, Tolerance]]) -> Tolerance:
+    for pattern, tol in list(overrides) + list(DEFAULT_TOLERANCES):
+        if fnmatch.fnmatchcase(key, pattern):
+            return tol
+    return Tolerance(0.0)
+
+
+def check_metrics(current: dict[str, Any], baseline: dict[str, Any],
+                  tolerances: list[tuple[str, Tolerance]] | None = None) -> dict[str, Any]:
+    """Compare ``current`` with ``baseline`` (both metric objects); ``passed`` is False on any regression."""
+    protocol = require_same_protocol([("baseline", baseline), ("current", current)])
+    overrides = tolerances or []
+    known = {m.key for m in metrics_of(current["kind"])}
+    for pattern, _ in overrides:
+        if not any(fnmatch.fnmatchcase(k, pattern) for k in known):
+            raise input_error(f"tolerance {pattern!r} matches no metric; metrics: {', '.join(sorted(known))}")
+    cur, base = headline(current), headline(baseline)
+    rows = []
+    for m in metrics_of(current["kind"]):
+        b, c = base[m.key], cur[m.key]
+        tol = tolerance_for(m.key, overrides)
+        row = {"metric": m.key, "label": m.label, "better": m.better, "baseline": b, "current": c,
+               "diff": None, "tolerance": str(tol), "status": "ok"}
+        if b is None and c is None:
+            row["status"] = "n/a"
+        elif b is None:
+            row["status"] = "new"
+        elif c is None:
+            row["status"] = "REGRESSED (now unavailable)"
+        else:
+            d = c - b
+            row["diff"] = d
+            worse = d if m.better == "lower" else -d
+            if worse > tol.allowed(b) + 1e-12:
+                row["status"] = "REGRESSED"
+            elif worse < -tol.allowed(b) - 1e-12:
+                row["status"] = "improved"
+        rows.append(row)
+    warnings = []
+    if current["kind"] == "openloop":
+        for k in ("n_evaluated", "n_samples"):
+            if current.get(k) != baseline.get(k):
+                warnings.append(f"{k} differs: baseline {baseline.get(k)}, current {current.get(k)}")
+    passed = not any(r["status"].startswith("REGRESSED") for r in rows)
+    return {"protocol": protocol, "kind": current["kind"], "method": current.get("method"),
+            "baseline_method": baseline.get("method"), "passed": passed, "rows": rows, "warnings": warnings}
+
+
+def _f(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.4f}"
+
+
+def render_check(result: dict[str, Any], fmt: str = "table") -> str:
+    """The diff table (``table`` or ``markdown``), or ``json``."""
+    if fmt == "json":
+        import json  # noqa: PLC0415
+
+        return json.dumps(result, indent=1, allow_nan=False) + "\n"
+    head = ["metric", "better", "baseline", "current", "diff", "tolerance", "status"]
+    body = [[r["metric"], r["better"], _f(r["baseline"]), _f(r["current"]),
+             "n/a" if r["diff"] is None else f"{r['diff']:+.4f}", r["tolerance"], r["status"]] for r in result["rows"]]
+    verdict = "PASS: no metric regressed beyond its tolerance" if result["passed"] else \
+        "FAIL: " + ", ".join(r["metric"] for r in result["rows"] if r["status"].startswith("REGRESSED")) + " regressed"
+    lines = [f"regression check ({result['protocol']}): {result['method']} vs baseline {result['baseline_method']}"]
+    lines += [f"warning: {w}" for w in result["warnings"]]
+    if fmt == "markdown":
+        out = lines + ["", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        out += ["| " + " | ".join(r) + " |" for r in body] + ["", verdict]
+        return "\n".join(out) + "\n"
+    from rich.console import Console  # noqa: PLC0415
+    from rich.table import Table  # noqa: PLC0415
+
+    console = Console(file=io.StringIO(), width=120, color_system=None)
+    for ln in lines:
+        console.print(ln)
+    t = Table()
+    for i, h in enumerate(head):
+        t.add_column(h, justify="right" if h in ("baseline", "current", "diff", "tolerance") else "left")
+    for r in body:
+        t.add_row(*r)
+    console.print(t)
+    console.print(verdict)
+    return console.file.getvalue()
