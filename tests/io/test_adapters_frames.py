@@ -156,3 +156,17 @@ def test_reference_predictions_round_trip():
         lidar_heading = np.array(ego["predictions"][tok]["heading"]) - l2e[tok]["yaw"]
         for xy, h, got in zip(pred["trajectory"], lidar_heading, ego["predictions"][tok]["trajectory"]):
             np.testing.assert_allclose(got, rear_axle_by_matrices(xy, h, l2e[tok])[0], atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    "record, field",
+    [({"trajectory": [[0.0, 1.0]] * 6, "heading": [0.0] * 5}, "heading"),
+     ({"trajectory": [[0.0, 1.0]] * 6, "heading": [0.0] * 5 + [float("nan")]}, "heading"),
+     ({"trajectory": [[0.0, 1.0, 2.0]] * 6}, "trajectory")],
+    ids=["short-heading", "nan-heading", "xyz"],
+)
+def test_malformed_record_is_input_error(record, field):
+    p = preds("lidar_top", {TOK_A: [[0.0, 1.0]] * 6})
+    p["predictions"][TOK_A] = record
+    with pytest.raises(InputError, match=rf"prediction '{TOK_A}': field '{field}': expected"):
+        convert_frame(p, "ego", GT)

@@ -33,7 +33,7 @@ import numpy as np
 from vdrive_eval.errors import InputError, input_error
 from vdrive_eval.frames import convert_trajectories, forward_heading
 from vdrive_eval.io.adapters import gpt_driver, opendrivevla, uniad, vad
-from vdrive_eval.io.adapters._common import PREDICTIONS_FORMAT, canonical, describe, load_container, xy_list
+from vdrive_eval.io.adapters._common import PREDICTIONS_FORMAT, as_array, canonical, describe, load_container, xy_list
 from vdrive_eval.io.files import read_json, write_json_atomic
 from vdrive_eval.metrics.collision import headings_from_displacement
 from vdrive_eval.types import FRAMES, Frame
@@ -125,9 +125,17 @@ def convert_frame(pred_dict: Mapping[str, Any], target_frame: Frame | str, gt: M
             raise input_error(f"is not in the ground truth ({len(transforms)} samples), so its frame "
                               "cannot be converted", record=f"prediction '{tok}'")
         l2e = transforms[tok]
-        xy = np.asarray(pred["trajectory"], dtype=np.float64)[None]
+        record = f"prediction '{tok}'"
+        xy = as_array(pred.get("trajectory"), None, record, "trajectory")
+        if xy.ndim != 2 or xy.shape[1] != 2 or not np.all(np.isfinite(xy)):
+            raise input_error(f"expected finite [[x, y] x T], got shape {xy.shape}", None, record, "trajectory")
+        xy = xy[None]
         if "heading" in pred:
-            heading = np.asarray(pred["heading"], dtype=np.float64)[None]
+            heading = as_array(pred["heading"], None, record, "heading")
+            if heading.shape != xy.shape[1:2] or not np.all(np.isfinite(heading)):
+                raise input_error(f"expected {xy.shape[1]} finite angles, got shape {heading.shape}",
+                                  None, record, "heading")
+            heading = heading[None]
         else:
             heading = headings_from_displacement(xy, forward_heading(src), HEADING_MIN_STEP_M)
             derived += 1
