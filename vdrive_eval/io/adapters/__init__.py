@@ -9,7 +9,7 @@ headings) into another frame with each sample's ``lidar_to_ego`` from the ground
 =============  ==========================================  ====================================
 format         file                                        what is read
 =============  ==========================================  ====================================
-uniad          ``results.pkl`` (torch tensors)             ``bbox_results[i]['planning_traj']``
+uniad          ``results.pkl`` (tensors, read w/o torch)   ``bbox_results[i]['planning_traj']``
 vad            ``results_nusc.pkl`` / ``.json``            ``plan_results``: mode by command,
                                                            cumulative sum of the offsets
 opendrivevla   ``pred_trajs_dict.json``                    ``"<token>_trajectory"`` keys
