@@ -197,10 +197,10 @@ def align(preds: Predictions, gt: GroundTruth, allow_missing: bool = False) -> A
     p_traj, p_head = preds.trajectory, preds.heading
     if preds.frame != gt.frame:
         # the shift of the tracked point needs a heading: the prediction's own, else its displacement
-        from vdrive_eval.metrics.collision import headings_from_displacement  # noqa: PLC0415
+        from vdrive_eval.metrics.collision import MIN_HEADING_STEP_M, headings_from_displacement  # noqa: PLC0415
 
         known = np.where(np.isnan(p_head), headings_from_displacement(
-            p_traj, frames.forward_heading(preds.frame), 0.2), p_head)
+            p_traj, frames.forward_heading(preds.frame), MIN_HEADING_STEP_M), p_head)
         p_traj, conv_head = frames.convert_trajectories(p_traj, known, preds.frame, gt.frame, gt.lidar_to_ego[rows])
         p_head = np.where(np.isnan(p_head), np.nan, conv_head)
     traj[rows] = p_traj

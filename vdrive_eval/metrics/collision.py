@@ -17,6 +17,10 @@ import numpy as np
 #: Boxes whose gap is below this (m) count as touching, absorbing floating-point rounding.
 TOUCH_TOLERANCE_M = 1e-9
 
+#: Displacements shorter than this (m) keep the previous heading when a heading is derived from a
+#: trajectory (the ``vdrive`` protocol's ``min_heading_step_m`` and every frame conversion).
+MIN_HEADING_STEP_M = 0.2
+
 
 def box_corners(boxes: np.ndarray) -> np.ndarray:
     """Corners [..., 4, 2] of boxes [..., 5], counter-clockwise from front-left."""

@@ -35,7 +35,7 @@ from vdrive_eval.frames import convert_trajectories, forward_heading
 from vdrive_eval.io.adapters import gpt_driver, opendrivevla, uniad, vad
 from vdrive_eval.io.adapters._common import PREDICTIONS_FORMAT, as_array, canonical, describe, load_container, xy_list
 from vdrive_eval.io.files import read_json, write_json_atomic
-from vdrive_eval.metrics.collision import headings_from_displacement
+from vdrive_eval.metrics.collision import MIN_HEADING_STEP_M, headings_from_displacement
 from vdrive_eval.types import FRAMES, Frame
 
 _ADAPTERS = {module.NAME: module for module in (uniad, vad, opendrivevla, gpt_driver)}
@@ -96,8 +96,8 @@ def _lidar_to_ego_by_token(gt: Mapping[str, Any]) -> dict[str, Mapping[str, floa
 
 
 #: displacements shorter than this keep the previous heading when a trajectory without headings
-#: changes frames; the same value as the evaluator's alignment (vdrive_eval.io.predictions.align).
-HEADING_MIN_STEP_M = 0.2
+#: changes frames: the evaluator's own constant (vdrive_eval.io.predictions.align uses it too).
+HEADING_MIN_STEP_M = MIN_HEADING_STEP_M
 
 
 def convert_frame(pred_dict: Mapping[str, Any], target_frame: Frame | str, gt: Mapping[str, Any] | None) -> dict:
