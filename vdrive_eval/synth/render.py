@@ -14,7 +14,8 @@ Method (exact with respect to the world geometry, which the tests check):
   are painted 3 m on, 6 m off. The half-width is ``max(0.1 m, half the pixel's ground footprint)``
   (the smaller of its extents across and along the view) rounded up to one of the levels
   ``BORDER_LEVELS_M`` (at most 0.8 m), so that distant lines stay about one pixel wide instead of
-  vanishing between pixel centres.
+  vanishing between pixel centres. Only drivable pixels can be borders (lines are painted on the
+  road).
 * Agents (3-D boxes from the annotations) are drawn into the RGB image and the ``objects`` mask by
   projecting their 8 corners and filling the convex hull, far to near. They do not cut the
   segmentation: drivable area and borders are the road surface, also under a vehicle.
@@ -237,7 +238,10 @@ class FrameRenderer:
         h, w = cam.height, cam.width
         xy = ego_to_global(self.ground_ego, ego_pose)
         drivable = geometry.is_drivable(xy)
-        white, yellow = geometry.border_colour(xy, self.border_level)
+        # painted lines lie on the road: test only drivable ground points (half the work)
+        white = np.zeros(len(xy), dtype=bool)
+        yellow = np.zeros(len(xy), dtype=bool)
+        white[drivable], yellow[drivable] = geometry.border_colour(xy[drivable], self.border_level[drivable])
         seg = np.zeros((2, h, w), dtype=bool)
         seg[0][self.ground_mask] = drivable
         seg[1][self.ground_mask] = white | yellow
@@ -251,6 +255,16 @@ class FrameRenderer:
 
         objects = np.zeros((h, w), dtype=bool)
         boxes = []
+        agents = list(agents)
+        if agents:
+            # cheap culling on the centres first: far away or well outside the field of view
+            centres = global_to_ego(np.array([a.center[:2] for a in agents]), ego_pose)
+            radius = np.array([0.5 * float(np.hypot(a.wlh[0], a.wlh[1])) for a in agents])
+            ahead = centres[:, 0] - cam.translation[0]
+            half_fov = abs(cam.width / 2.0 / cam.intrinsic[0, 0])
+            keep = (ahead + radius > 0.3) & (ahead - radius < self.max_range_m) \
+                & (np.abs(centres[:, 1]) - radius < np.maximum(ahead, 0.0) * half_fov * 1.2 + 2.0)
+            agents = [a for a, k in zip(agents, keep) if k]
         for agent in agents:
             corners = global_to_ego(agent.corners(), ego_pose)
             uv, depth = cam.project_ego(corners)
