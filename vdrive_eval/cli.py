@@ -27,6 +27,12 @@ COMMANDS: dict[str, str] = {
     "run": "vdrive_eval.commands.run:run",
     "closedloop": "vdrive_eval.commands.closedloop:closedloop",
     "convert": "vdrive_eval.commands.convert:convert",
+    "published": "vdrive_eval.commands.published:published",
+    "table": "vdrive_eval.commands.table:table",
+    "compare": "vdrive_eval.commands.compare:compare",
+    "ablation": "vdrive_eval.commands.ablation:ablation",
+    "check": "vdrive_eval.commands.check:check",
+    "plot": "vdrive_eval.commands.plot:plot",
 }
 
 

@@ -1,0 +1,48 @@
+"""``vdrive-eval ablation``: an ablation report (tables, intervals, figures) from a TOML spec."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+
+@click.command()
+@click.argument("spec", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--reports-dir", type=click.Path(file_okay=False, path_type=Path), default=Path("reports"),
+              show_default=True, help="The report is written to REPORTS_DIR/<name from the spec>/.")
+@click.option("--gt", "gt_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="Open loop: ground truth (overrides the spec's 'groundtruth').")
+def ablation(spec, reports_dir, gt_path):
+    """Write an ablation report: one table per axis (the proposed variant marked), 95% bootstrap
+    intervals, differences from the proposed variant with p-values, bar charts with error bars and
+    L2 / collision against horizon. Output: report.md, report.html (self-contained), tables.tex,
+    results.json and figures/*.png. The spec format is in vdrive_eval/report/ablation.py and README.md.
+
+    \b
+    Example:
+      vdrive-eval ablation reports/baselines-input.toml
+    """
+    from vdrive_eval.report.ablation import load_spec, write_report  # noqa: PLC0415
+
+    s = load_spec(spec)
+    gt = None
+    if gt_path is not None:
+        from vdrive_eval.io.groundtruth import load_groundtruth  # noqa: PLC0415
+
+        gt = load_groundtruth(gt_path)
+    from rich.console import Console  # noqa: PLC0415
+
+    console = Console(stderr=True)
+    if console.is_terminal:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn  # noqa: PLC0415
+
+        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                      console=console, transient=True) as bar:
+            task = bar.add_task("ablation", total=None)
+            out = write_report(s, reports_dir, gt=gt,
+                               progress=lambda done, total, what: bar.update(task, completed=done, total=total,
+                                                                             description=what))
+    else:
+        out = write_report(s, reports_dir, gt=gt)
+    click.echo(f"wrote {out}/report.md, report.html, tables.tex, results.json, figures/", err=True)

@@ -1,0 +1,55 @@
+"""``vdrive-eval plot``: bird's-eye view of one sample, or a grid of the worst samples."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from vdrive_eval.commands._common import gt_options, resolve_groundtruth
+from vdrive_eval.config import DEFAULT_PROTOCOL
+
+
+@click.command()
+@click.argument("predictions", type=click.Path(path_type=Path))
+@click.option("--token", help="Sample token to draw.")
+@click.option("--worst", type=click.IntRange(min=1), help="Draw a grid of the N worst samples instead.")
+@click.option("--by", type=click.Choice(["l2", "collision"]), default="l2", show_default=True,
+              help="With --worst: rank by mean L2 or by the number of colliding steps.")
+@gt_options
+@click.option("--protocol", default=DEFAULT_PROTOCOL, show_default=True,
+              help="Protocol whose collisions are highlighted and whose L2 is in the title.")
+@click.option("--allow-missing", is_flag=True, help="Accept predictions that cover only some samples.")
+@click.option("--size", default=None, metavar="WxH", help="Image size in pixels [default: 800x800, grid 1600x1600].")
+@click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path), help="PNG file to write.")
+def plot(predictions, token, worst, by, gt_path, dataroot, nusc_version, split, protocol, allow_missing, size, out):
+    """Bird's-eye view: agents' boxes at the future steps, ground-truth and predicted trajectories,
+    ego footprints (red where the protocol counts a collision), metric values in the title.
+
+    \b
+    Examples:
+      vdrive-eval plot predictions/ego_mlp.json --token TOKEN --out sample.png
+      vdrive-eval plot predictions/ego_mlp.json --worst 16 --by collision --out grid.png
+    """
+    from vdrive_eval.config import load_protocol  # noqa: PLC0415
+    from vdrive_eval.io.predictions import load_predictions  # noqa: PLC0415
+    from vdrive_eval.report.plots import BevData, plot_sample, plot_worst  # noqa: PLC0415
+
+    if (token is None) == (worst is None):
+        raise click.UsageError("give exactly one of --token T or --worst N")
+    width, height = (800, 800) if token else (1600, 1600)
+    if size is not None:
+        try:
+            width, height = (int(v) for v in size.lower().split("x"))
+        except ValueError:
+            raise click.BadParameter(f"{size!r}: expected WxH, e.g. 800x600", param_hint="--size") from None
+        if not (16 <= width <= 10000 and 16 <= height <= 10000):
+            raise click.BadParameter("width and height must be 16..10000 pixels", param_hint="--size")
+    proto = load_protocol(protocol)
+    gt = resolve_groundtruth(gt_path, dataroot, nusc_version, split)
+    data = BevData(load_predictions(predictions, horizon=gt.horizon), gt, proto, allow_missing=allow_missing)
+    if token is not None:
+        path = plot_sample(data, token, out, width, height)
+    else:
+        path = plot_worst(data, worst, out, by=by, width_px=width, height_px=height)
+    click.echo(f"wrote {path}", err=True)

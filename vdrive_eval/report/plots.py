@@ -1,0 +1,226 @@
+"""Figures (matplotlib, Agg backend, PNG): bird's-eye views of samples, ablation bars and horizon curves.
+
+BEV: the sample is drawn in its **ego frame** with forward pointing up and left to the left
+(plot x = -y_ego, plot y = x_ego). Agent boxes are drawn at each future step (lighter = later),
+the ground-truth trajectory in black, the prediction in blue with its ego footprints (exact
+rectangles, ``footprint_offset_m`` ahead of the waypoint along the heading); a footprint is red
+where the protocol counts a collision at that step. The title gives the token, scene, command,
+the sample's mean L2 and its colliding steps under the protocol.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from pathlib import Path
+import numpy as np
+
+from vdrive_eval.config import Protocol
+from vdrive_eval.errors import input_error
+from vdrive_eval.evaluate import step_values
+from vdrive_eval.io.groundtruth import GroundTruth
+from vdrive_eval.io.predictions import Predictions, align
+from vdrive_eval.metrics.collision import box_corners, ego_footprints, headings_from_displacement
+
+
+def _plt():
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    return plt
+
+
+def _view(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ego-frame points [..., 2] -> plot coordinates (left is left, forward is up)."""
+    return -xy[..., 1], xy[..., 0]
+
+
+class BevData:
+    """Everything one BEV panel needs, computed once for all samples."""
+
+    def __init__(self, preds: Predictions, gt: GroundTruth, protocol: Protocol, allow_missing: bool = False):
+        self.protocol = protocol
+        self.sv = step_values(preds, gt, protocol, allow_missing=allow_missing)
+        ego = gt.in_frame("ego")
+        self.gt = ego
+        al = align(preds, ego, allow_missing=allow_missing)
+        self.pred = al.trajectory
+        min_step = protocol.min_heading_step_m or 0.0
+        head = headings_from_displacement(np.nan_to_num(al.trajectory), 0.0, min_step)
+        head = np.where(np.isnan(al.heading), head, al.heading)
+        self.ego_boxes = ego_footprints(np.nan_to_num(al.trajectory), head, ego.footprint_offset_m[:, None],
+                                        ego.ego_length_m, ego.ego_width_m)
+        cnt = self.sv.l2_counted.sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            self.l2 = np.where(cnt > 0, np.where(self.sv.l2_counted, self.sv.l2, 0).sum(axis=1) / np.maximum(cnt, 1),
+                               np.nan)
+        self.col = self.sv.collision & self.sv.collision_counted
+        self.method = preds.method
+
+    def row(self, token: str) -> int:
+        idx = self.gt.index()
+        if token not in idx:
+            raise input_error(f"token {token!r} is not in the ground truth", self.gt.source)
+        r = idx[token]
+        if not self.sv.included[r]:
+            raise input_error(f"sample {token!r} is not evaluated ({self.sv.excluded_reason[r]})")
+        return r
+
+    def worst(self, n: int, by: str) -> list[int]:
+        """Rows of the ``n`` evaluated samples with the highest mean L2 (``by='l2'``) or most colliding steps."""
+        rows = np.flatnonzero(self.sv.included)
+        if by == "l2":
+            key = np.nan_to_num(self.l2[rows], nan=-1.0)
+            order = np.lexsort((-self.col[rows].sum(axis=1), -key))
+        elif by == "collision":
+            order = np.lexsort((-np.nan_to_num(self.l2[rows], nan=-1.0), -self.col[rows].sum(axis=1)))
+        else:
+            raise input_error(f"unknown ranking {by!r}; expected 'l2' or 'collision'")
+        return [int(r) for r in rows[order[:n]]]
+
+
+def _polygon(ax, corners: np.ndarray, **kw) -> None:
+    from matplotlib.patches import Polygon  # noqa: PLC0415
+
+    px, py = _view(corners)
+    ax.add_patch(Polygon(np.column_stack([px, py]), closed=True, **kw))
+
+
+def draw_bev(ax, d: BevData, r: int, small: bool = False) -> None:
+    """Draw sample ``r`` of ``d`` on the matplotlib axes ``ax``."""
+    gt = d.gt
+    t_steps = gt.horizon
+    agents = np.flatnonzero(gt.agent_sample == r)
+    for m in agents:
+        counted = d.protocol.counts_category(str(gt.agent_category[m]))
+        color = "tab:orange" if counted else "0.6"
+        for t in range(t_steps):
+            pose = gt.agent_future[m, t]
+            if np.isnan(pose[0]):
+                continue
+            c = box_corners(np.concatenate([pose, gt.agent_size[m]]))
+            _polygon(ax, c, fill=False, edgecolor=color, lw=0.8, alpha=0.25 + 0.75 * (t_steps - t) / t_steps)
+    valid = gt.ego_future_valid[r]
+    for t in range(t_steps):
+        hit = bool(d.col[r, t])
+        _polygon(ax, box_corners(d.ego_boxes[r, t]), fill=hit, facecolor="red" if hit else "none",
+                 edgecolor="red" if hit else "tab:blue", alpha=0.55 if hit else 0.5, lw=0.8)
+    gx, gy = _view(np.vstack([[0.0, 0.0], gt.ego_future[r, valid, :2]]))
+    ax.plot(gx, gy, "-o", color="black", ms=2.5, lw=1.2, label="ground truth")
+    px, py = _view(np.vstack([[0.0, 0.0], d.pred[r]]))
+    ax.plot(px, py, "-o", color="tab:blue", ms=2.5, lw=1.2, label=d.method)
+    pts = np.vstack([[0.0, 0.0], gt.ego_future[r, valid, :2], d.pred[r]])
+    for m in agents:
+        fut = gt.agent_future[m][~np.isnan(gt.agent_future[m, :, 0]), :2]
+        pts = np.vstack([pts, fut]) if len(fut) else pts
+    vx, vy = _view(pts[np.isfinite(pts).all(axis=1)])
+    half = max(8.0, (vx.max() - vx.min()) / 2 + 4.0, (vy.max() - vy.min()) / 2 + 4.0)
+    cx, cy = (vx.max() + vx.min()) / 2, (vy.max() + vy.min()) / 2
+    ax.set_xlim(cx - half, cx + half)
+    ax.set_ylim(cy - half, cy + half)
+    ax.set_aspect("equal")
+    ax.grid(True, lw=0.3, alpha=0.5)
+    ncol = int(d.col[r].sum())
+    title = (f"{gt.tokens[r]} ({gt.scenes[r]}, {gt.commands[r]})\nL2 mean {d.l2[r]:.2f} m, "
+             f"colliding steps {ncol} ({d.protocol.name})")
+    ax.set_title(title, fontsize=7 if small else 9)
+    if not small:
+        ax.set_xlabel("left  <-  lateral (m)  ->  right")
+        ax.set_ylabel("forward (m)")
+        ax.legend(loc="lower right", fontsize=7)
+    else:
+        ax.tick_params(labelsize=6)
+
+
+def _save(fig, out: Path | str, width_px: int, height_px: int, dpi: int = 100) -> Path:
+    from vdrive_eval.io.files import write_bytes_atomic  # noqa: PLC0415
+
+    fig.set_size_inches(width_px / dpi, height_px / dpi)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    _plt().close(fig)
+    return write_bytes_atomic(out, buf.getvalue())
+
+
+def plot_sample(d: BevData, token: str, out: Path | str, width_px: int = 800, height_px: int = 800) -> Path:
+    """Write the BEV of sample ``token`` to ``out`` (PNG of exactly ``width_px`` x ``height_px``)."""
+    plt = _plt()
+    r = d.row(token)
+    fig, ax = plt.subplots()
+    draw_bev(ax, d, r)
+    fig.tight_layout()
+    return _save(fig, out, width_px, height_px)
+
+
+def plot_worst(d: BevData, n: int, out: Path | str, by: str = "l2", width_px: int = 1600,
+               height_px: int = 1600) -> Path:
+    """Write a grid of the ``n`` worst samples (by mean L2 or colliding steps) to ``out``."""
+    plt = _plt()
+    rows = d.worst(n, by)
+    if not rows:
+        raise input_error("no evaluated sample to plot")
+    cols = math.ceil(math.sqrt(len(rows)))
+    nrows = math.ceil(len(rows) / cols)
+    fig, axes = plt.subplots(nrows, cols, squeeze=False)
+    for ax, r in zip(axes.flat, rows):
+        draw_bev(ax, d, r, small=True)
+    for ax in list(axes.flat)[len(rows):]:
+        ax.axis("off")
+    fig.suptitle(f"{d.method}: {len(rows)} worst samples by {'mean L2' if by == 'l2' else 'colliding steps'} "
+                 f"(protocol {d.protocol.label})", fontsize=10)
+    fig.tight_layout()
+    return _save(fig, out, width_px, height_px)
+
+
+# ------------------------------------------------------------------------------------------- ablation figures
+
+def bar_chart(labels: list[str], values: list[float | None], lows: list[float | None], highs: list[float | None],
+              title: str, ylabel: str, highlight: int | None, out: Path | str,
+              width_px: int = 640, height_px: int = 420) -> Path:
+    """One bar per variant with its confidence interval as an error bar; the ``highlight`` bar is darker."""
+    plt = _plt()
+    fig, ax = plt.subplots()
+    x = np.arange(len(labels))
+    v = np.array([np.nan if a is None else a for a in values], dtype=float)
+    lo = np.array([np.nan if a is None else a for a in lows], dtype=float)
+    hi = np.array([np.nan if a is None else a for a in highs], dtype=float)
+    colors = ["tab:blue" if i == highlight else "lightsteelblue" for i in range(len(labels))]
+    yerr = np.vstack([np.nan_to_num(v - lo), np.nan_to_num(hi - v)])
+    has_err = ~(np.isnan(lo) | np.isnan(hi))
+    ax.bar(x, np.nan_to_num(v), color=colors, edgecolor="black", lw=0.5)
+    if has_err.any():
+        ax.errorbar(x[has_err], v[has_err], yerr=yerr[:, has_err], fmt="none", ecolor="black", capsize=4, lw=1)
+    ax.set_xticks(x)
+    ax.set_xticklabels(labels, rotation=15, ha="right", fontsize=8)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, axis="y", lw=0.3, alpha=0.5)
+    fig.tight_layout()
+    return _save(fig, out, width_px, height_px)
+
+
+def horizon_curves(series: list[tuple[str, list[float | None]]], dt_s: float, title: str, ylabel: str,
+                   out: Path | str, width_px: int = 640, height_px: int = 420) -> Path:
+    """One line per variant: a per-step metric against the horizon (s)."""
+    plt = _plt()
+    fig, ax = plt.subplots()
+    for label, vals in series:
+        y = np.array([np.nan if a is None else a for a in vals], dtype=float)
+        ax.plot(dt_s * np.arange(1, len(y) + 1), y, "-o", ms=3, label=label)
+    ax.set_xlabel("horizon (s)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, lw=0.3, alpha=0.5)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, out, width_px, height_px)
+
+
+def image_size(path: Path | str) -> tuple[int, int]:
+    """(width, height) of a PNG file from its header."""
+    data = Path(path).read_bytes()[:24]
+    if data[:8] != b"\x89PNG\r\n\x1a\n":
+        raise ValueError(f"{path} is not a PNG file")
+    return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
