@@ -135,7 +135,7 @@ class _Tables:
 
 def _round(a: np.ndarray, decimals: int | None) -> list:
     a = np.asarray(a, dtype=np.float64)
-    return (a if decimals is None else np.round(a, decimals)).tolist()
+    return (a if decimals is None else np.round(a, decimals) + 0.0).tolist()  # + 0.0: no -0.0
 
 
 def _scene_samples(t: _Tables, scene: dict[str, Any]) -> list[dict[str, Any]]:

@@ -15,9 +15,9 @@
 Behaviours (one per scene, cycling through :data:`BEHAVIOURS` within each split): ``straight``,
 ``curve``, ``turn_left`` / ``turn_right`` at an intersection, ``stop_lead`` (behind a lead car that
 brakes to a stop and drives off again), ``stop_pedestrian`` (before a pedestrian crossing the road),
-``lane_change_left`` / ``lane_change_right``. Singapore logs drive on the left: their scenes are the
-right-hand-traffic layout mirrored, so their left and right behaviours swap (the label is that of the
-mirrored motion). Scenes last 25-41 keyframes, so every scene ends.
+``lane_change_left`` / ``lane_change_right``. Singapore logs drive on the left: their scenes are built
+right-handed with the mirror-image behaviour and then mirrored, so a ``turn_left`` there is a left turn
+(the short one, in left-hand traffic). Scenes last 25-41 keyframes, so every scene ends.
 
 Scene names are real nuScenes names: val scenes take the official ``val`` list starting with
 ``scene-0103`` and ``scene-0916`` (``mini_val``), train scenes take the six ``mini_train`` names that are
@@ -220,10 +220,10 @@ def _lead_profile(rng, route: Polyline, s_rear0: float, v0: float, cruise: float
     v_allow = speed_limit_profile(route)
     t_brake = rng.uniform(2.0, 8.0) if brake else np.inf
     decel = rng.uniform(2.5, 4.5)
-    t_go = t_brake + v0 / decel + rng.uniform(3.0, 8.0)
+    t_go = t_brake + v0 / decel + rng.uniform(5.0, 10.0)
     s, v = np.empty(len(t)), np.empty(len(t))
     s_cur, v_cur = s_rear0, v0
-    dt = t[1] - t[0]
+    dt = SIM_DT_S
     for i, ti in enumerate(t):
         s[i], v[i] = s_cur, v_cur
         if t_brake <= ti < t_go:
@@ -340,7 +340,7 @@ def _simulate_scene(rng: np.random.Generator, behaviour: str, n_kf: int):
     v0 = cruise * float(rng.uniform(0.75, 1.0))
     route_len = 100.0 + cruise * t_end + 120.0
     if behaviour.startswith("turn"):
-        x_j = cruise * float(rng.uniform(3.5, min(9.0, t_end - 6.0)))
+        x_j = cruise * float(rng.uniform(3.5, max(3.5, min(9.0, t_end - 6.0))))
         layout = intersection_layout(rng, x_j, "left" if behaviour == "turn_left" else "right", lane_w, shoulder)
     elif behaviour in ("curve",) or (behaviour.startswith("lane_change") and rng.random() < 0.4):
         layout = curve_layout(rng, route_len, lane_w, shoulder)
@@ -369,7 +369,7 @@ def _simulate_scene(rng: np.random.Generator, behaviour: str, n_kf: int):
         xy, yaw, exists = _on_line(route, s_rear[kf_steps] + size[1] / 2)
         protos.append(_Proto(cat, size, xy, yaw, v_lead[kf_steps], exists, "lead"))
     if behaviour == "stop_pedestrian":
-        x_c = cruise * float(rng.uniform(6.0, min(10.0, t_end - 4.0)))
+        x_c = cruise * float(rng.uniform(6.0, max(6.0, min(10.0, t_end - 4.0))))
         road_half = 2 * lane_w + shoulder
         walk_v = float(rng.uniform(1.0, 1.6))
         t_arrive = x_c / cruise
@@ -425,23 +425,26 @@ def _finish_agents(rng, protos: list[_Proto], ego_xy: np.ndarray, ego_yaw: np.nd
     return kept
 
 
+def _swap_left_right(behaviour: str) -> str:
+    return behaviour.replace("left", "@").replace("right", "left").replace("@", "right")
+
+
 def _make_scene(seed: int, index: int, name: str, split: str, behaviour: str, location: str,
                 log_index: int, slot: int, scene_length: tuple[int, int]) -> SceneWorld:
     rng = np.random.default_rng([seed, index])
     lo, hi = scene_length
     n_kf = int(rng.integers(max(lo, hi - 2), hi + 1)) if rng.random() < 0.75 else int(rng.integers(lo, hi + 1))
-    layout, run, kf_steps, protos = _simulate_scene(rng, behaviour, n_kf)
+    left_hand = location.startswith("singapore")
+    # left-hand traffic: simulate the mirror-image behaviour right-handed, then mirror (y -> -y,
+    # headings and steering change sign), so the scene shows ``behaviour`` itself
+    simulated = _swap_left_right(behaviour) if left_hand else behaviour
+    layout, run, kf_steps, protos = _simulate_scene(rng, simulated, n_kf)
     ego_xy, ego_yaw = run.state[kf_steps, :2], run.state[kf_steps, 2]
     agents = _finish_agents(rng, protos, ego_xy, ego_yaw)
 
-    left_hand = location.startswith("singapore")
     label = behaviour
-    network = layout.network
-    steer_sign = 1.0
-    if left_hand:  # mirror the right-hand layout: y -> -y, headings and steering change sign
-        label = behaviour.replace("left", "@").replace("right", "left").replace("@", "right")
-        network = network.mirrored()
-        steer_sign = -1.0
+    network = layout.network.mirrored() if left_hand else layout.network
+    steer_sign = -1.0 if left_hand else 1.0
     flip = np.array([1.0, -1.0 if left_hand else 1.0])
     heading = float(rng.uniform(-np.pi, np.pi))
     origin = np.array([400.0 + 1500.0 * (slot % 6), 400.0 + 1500.0 * (slot // 6)]) + rng.uniform(-50, 50, 2)
@@ -449,6 +452,9 @@ def _make_scene(seed: int, index: int, name: str, split: str, behaviour: str, lo
 
     def to_global(xy: np.ndarray) -> np.ndarray:
         return (np.asarray(xy) * flip) @ rot.T + origin
+
+    def place(xy: np.ndarray) -> np.ndarray:  # the network is mirrored already
+        return np.asarray(xy) @ rot.T + origin
 
     def yaw_global(yaw: np.ndarray) -> np.ndarray:
         return wrap_angle(flip[1] * np.asarray(yaw) + heading)
@@ -471,7 +477,7 @@ def _make_scene(seed: int, index: int, name: str, split: str, behaviour: str, lo
     return SceneWorld(index=index, name=name, split=split, behaviour=label, location=location,
                       log_index=log_index, left_hand_traffic=left_hand,
                       origin_xy=(float(origin[0]), float(origin[1])), heading_rad=heading,
-                      network=network.transformed(to_global), ego=ego, agents=tuple(tracks),
+                      network=network.transformed(place), ego=ego, agents=tuple(tracks),
                       start_us=FIRST_TIMESTAMP_US + index * 3_600_000_000)
 
 

@@ -1,0 +1,68 @@
+"""The embedded default data: a fixed synthetic dataset and the ground truth of its val split.
+
+``vdrive_eval/data/default_gt.json`` is ``build_groundtruth`` (frame ``ego``, split ``val``, floats
+rounded to 4 decimals) of ``write_dataset(DEFAULT_SCENES, DEFAULT_SEED, DEFAULT_VERSION,
+DEFAULT_VAL_FRACTION)``; ``tests/synth/test_synth_default.py`` regenerates it and checks that the text
+is identical. After changing the world, regenerate it with::
+
+    python -m vdrive_eval.synth.default            # rewrites vdrive_eval/data/default_gt.json
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from vdrive_eval.synth.dataset import DatasetInfo, write_dataset
+
+DEFAULT_SCENES = 32
+DEFAULT_SEED = 0
+DEFAULT_VAL_FRACTION = 0.25
+DEFAULT_VERSION = "v1.0-mini"
+DEFAULT_SPLIT = "val"
+DEFAULT_FRAME = "ego"
+DEFAULT_DECIMALS = 4
+
+
+def default_gt_path() -> Path:
+    """Path of the embedded default ground truth (``vdrive_eval/data/default_gt.json``)."""
+    return Path(str(resources.files("vdrive_eval").joinpath("data", "default_gt.json")))
+
+
+def write_default_dataset(out: str | os.PathLike) -> DatasetInfo:
+    """Write the default synthetic dataset (tables + sidecar) to ``out/<DEFAULT_VERSION>/``."""
+    return write_dataset(out, DEFAULT_SCENES, seed=DEFAULT_SEED, version=DEFAULT_VERSION,
+                         val_fraction=DEFAULT_VAL_FRACTION)
+
+
+def default_groundtruth(dataroot: str | os.PathLike | None = None) -> dict[str, Any]:
+    """Regenerate the default ground truth (into ``dataroot``, or a temporary folder)."""
+    from vdrive_eval.io.nuscenes import build_groundtruth
+
+    def build(root: str | os.PathLike) -> dict[str, Any]:
+        write_default_dataset(root)
+        return build_groundtruth(root, DEFAULT_VERSION, split=DEFAULT_SPLIT, frame=DEFAULT_FRAME,
+                                 decimals=DEFAULT_DECIMALS)
+
+    if dataroot is not None:
+        return build(dataroot)
+    with tempfile.TemporaryDirectory(prefix="vdrive-default-") as tmp:
+        return build(tmp)
+
+
+def regenerate_default_gt(path: str | os.PathLike | None = None) -> Path:
+    """Rewrite the default ground-truth file (default: :func:`default_gt_path`); returns its path."""
+    from vdrive_eval.io.nuscenes import write_groundtruth
+
+    target = Path(path) if path is not None else default_gt_path()
+    write_groundtruth(default_groundtruth(), target)
+    os.chmod(target, 0o644)
+    return target
+
+
+if __name__ == "__main__":
+    print(regenerate_default_gt(sys.argv[1] if len(sys.argv) > 1 else None))
