@@ -32,6 +32,7 @@ COMMANDS: dict[str, str] = {
     "compare": "vdrive_eval.commands.compare:compare",
     "ablation": "vdrive_eval.commands.ablation:ablation",
     "check": "vdrive_eval.commands.check:check",
+    "rewards": "vdrive_eval.commands.rewards:rewards",
     "plot": "vdrive_eval.commands.plot:plot",
 }
 

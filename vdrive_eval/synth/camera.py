@@ -570,6 +570,20 @@ class CameraWorld:
     def __len__(self) -> int:
         return len(self.arrays["tokens"])
 
+    def subset(self, rows: np.ndarray) -> "CameraWorld":
+        """The rows ``rows`` (``next_index``/``prev_index`` re-mapped; a neighbour outside the subset
+        becomes -1 / the row itself)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        remap = np.full(len(self), -1, dtype=np.int64)
+        remap[rows] = np.arange(len(rows))
+        arrays = {k: v[rows] for k, v in self.arrays.items()}
+        nxt = arrays["next_index"]
+        arrays["next_index"] = np.where(nxt >= 0, remap[np.maximum(nxt, 0)], -1)
+        prv = remap[arrays["prev_index"]]
+        arrays["prev_index"] = np.where(prv >= 0, prv, np.arange(len(rows)))
+        return CameraWorld(self.dataroot, self.version, self.index, self.camera, arrays,
+                           None if self.images is None else self.images[rows])
+
     def rows(self, split: str | None = None) -> np.ndarray:
         """Row indices of one split (``train``/``val``), or all rows."""
         if split is None:
