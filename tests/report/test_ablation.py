@@ -1,0 +1,168 @@
+"""Ablation reports: spec validation, numbers equal to direct evaluation, files, LaTeX, figures."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+
+import pytest
+from click.testing import CliRunner
+
+from tests.report.factories import noisy, shifted, world, write
+from vdrive_eval.cli import main
+from vdrive_eval.config import load_protocol
+from vdrive_eval.evaluate import evaluate
+from vdrive_eval.io.groundtruth import groundtruth_from_dict
+from vdrive_eval.io.predictions import predictions_from_dict
+from vdrive_eval.report.plots import image_size
+
+SPEC = """
+name = "toy"
+title = "Toy study"
+groundtruth = "gt.json"
+bootstrap = 60
+seed = 1
+
+[[axis]]
+name = "noise"
+title = "Noise level"
+proposed = "small"
+variants = [
+  {{ label = "large", predictions = "large.json" }},
+  {{ label = "small", predictions = "small.json" }},
+]
+
+[[axis]]
+name = "bias"
+title = "Lateral bias"
+proposed = "none"
+variants = [
+  {{ label = "none", predictions = "{none}" }},
+  {{ label = "half metre", predictions = "half.json" }},
+]
+"""
+
+
+@pytest.fixture()
+def study(tmp_path):
+    gt = world()
+    write(tmp_path / "gt.json", gt)
+    files = {"large": noisy(gt, 0.6, 1, "large"), "small": noisy(gt, 0.2, 2, "small"),
+             "none": shifted(gt, 0.0, "none"), "half": shifted(gt, 0.5, "half")}
+    for k, v in files.items():
+        write(tmp_path / f"{k}.json", v)
+    spec = tmp_path / "study.toml"
+    spec.write_text(SPEC.format(none="none.json"))
+    return tmp_path, spec, gt, files
+
+
+def run(spec, reports):
+    return CliRunner().invoke(main, ["ablation", str(spec), "--reports-dir", str(reports)])
+
+
+def test_report_folder_and_numbers_equal_direct_evaluation(study):
+    tmp, spec, gt, files = study
+    r = run(spec, tmp / "reports")
+    assert r.exit_code == 0, r.output
+    out = tmp / "reports" / "toy"
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["figures", "report.html", "report.md", "results.json", "tables.tex"]
+    figs = sorted(p.name for p in (out / "figures").iterdir())
+    assert figs == sorted(f"{a}_{k}.png" for a in ("noise", "bias")
+                          for k in ("l2_avg_m", "collision_avg_pct", "l2_vs_horizon", "collision_vs_horizon"))
+    assert all(image_size(out / "figures" / f) == (640, 420) for f in figs)
+    res = json.loads((out / "results.json").read_text())
+    g = groundtruth_from_dict(gt)
+    for axis in res["axes"]:
+        for row in axis["rows"]:
+            key = {"large": "large", "small": "small", "none": "none", "half metre": "half"}[row["label"]]
+            direct = evaluate(predictions_from_dict(files[key], key), g, load_protocol("vdrive")).summary["metrics"]
+            for k, v in direct.items():
+                assert row["metrics"][k]["value"] == pytest.approx(v)
+                lo, hi = row["metrics"][k]["ci_low"], row["metrics"][k]["ci_high"]
+                assert lo - 1e-12 <= v <= hi + 1e-12 or (lo == hi)
+    bias = res["axes"][1]
+    half = next(r for r in bias["rows"] if r["label"] == "half metre")
+    assert half["vs_proposed"]["l2_avg_m"]["diff"] == pytest.approx(0.5)
+    assert half["vs_proposed"]["l2_avg_m"]["ci_low"] == pytest.approx(0.5)  # every scene shifts by 0.5 m
+    md = (out / "report.md").read_text()
+    assert "| small (ours) | **" in md and "## Lateral bias" in md and "+0.5000 [0.5000, 0.5000]" in md
+    assert "![Noise level: l2_avg_m with 95% CI](figures/noise_l2_avg_m.png)" in md
+
+
+def test_html_is_self_contained(study):
+    tmp, spec, _, _ = study
+    assert run(spec, tmp / "r").exit_code == 0
+    html = (tmp / "r" / "toy" / "report.html").read_text()
+    srcs = re.findall(r"src='([^']*)'", html)
+    assert len(srcs) == 8 and all(s.startswith("data:image/png;base64,") for s in srcs)
+    assert "<link" not in html and "http" not in html
+
+
+def test_tables_tex_structure_and_compiles(study):
+    tmp, spec, _, _ = study
+    assert run(spec, tmp / "r").exit_code == 0
+    tex = (tmp / "r" / "toy" / "tables.tex").read_text()
+    assert tex.count("\\begin{table}") == 2 and "small (ours)" in tex and "\\usepackage{booktabs}" in tex
+    if shutil.which("pdflatex") is None:
+        pytest.skip("pdflatex not installed")
+    p = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "tables.tex"],
+                       cwd=tmp / "r" / "toy", capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stdout[-2000:]
+
+
+@pytest.mark.parametrize("edit,message", [
+    (lambda s: s.replace("large.json", "missing.json"), "'missing.json': file not found"),
+    (lambda s: s.replace('label = "large"', 'label = "small"'), "two variants are labelled 'small'"),
+    (lambda s: s.replace('proposed = "small"', 'proposed = "tiny"'), "'tiny' is not one of the variant labels"),
+    (lambda s: s.replace('name = "toy"', 'name = "../escape"'), "names the report folder"),
+    (lambda s: s.replace("predictions =", "results =", 1), "field 'predictions': missing ('results' is for"),
+    (lambda s: s + "\n[[[broken", "not valid TOML"),
+    (lambda s: s.replace('name = "bias"', 'name = "noise"'), "two axes have this name"),
+])
+def test_bad_spec_exits_2_with_one_clear_message(study, edit, message):
+    tmp, spec, _, _ = study
+    spec.write_text(edit(spec.read_text()))
+    r = run(spec, tmp / "r")
+    assert r.exit_code == 2, r.output
+    assert r.output.startswith("Error: ") and message in r.output and "Traceback" not in r.output
+    assert not (tmp / "r" / "toy").exists()
+
+
+def test_empty_predictions_in_a_spec_exit_2(study):
+    tmp, spec, _, _ = study
+    write(tmp / "large.json", {"format": "vdrive-eval/predictions", "version": 1, "frame": "ego", "predictions": {}})
+    r = run(spec, tmp / "r")
+    assert r.exit_code == 2 and "holds no predictions" in r.output
+
+
+def test_missing_spec_file_exits_2(tmp_path):
+    r = run(tmp_path / "nope.toml", tmp_path)
+    assert r.exit_code == 2 and "file not found" in r.output
+
+
+def test_closed_loop_ablation_ds_sr_and_route_bootstrap(tmp_path):
+    from tests.closedloop.factories import raw_record, write_checkpoint, write_routes  # noqa: PLC0415
+
+    routes = write_routes(tmp_path / "routes.xml", [(i, "ParkingCutIn") for i in range(10)])
+    # variant A: 10 perfect routes (DS 100, SR 100); variant B: 5 routes at 60, 5 missing (DS 30, SR 0)
+    write_checkpoint(tmp_path / "a" / "eval_0.json", [raw_record(i, status="Perfect") for i in range(10)])
+    write_checkpoint(tmp_path / "b" / "eval_0.json",
+                     [raw_record(i, status="Failed", score_route=60.0) for i in range(5)])
+    (tmp_path / "s.toml").write_text(
+        'name = "cl"\nkind = "closedloop"\nroutes = "routes.xml"\nbootstrap = 200\n[[axis]]\nname = "x"\n'
+        'proposed = "A"\nvariants = [{ label = "A", results = "a" }, { label = "B", results = "b" }]\n')
+    r = run(tmp_path / "s.toml", tmp_path / "reports")
+    assert r.exit_code == 0, r.output
+    res = json.loads((tmp_path / "reports" / "cl" / "results.json").read_text())
+    a, b = res["axes"][0]["rows"]
+    assert a["metrics"]["driving_score"] == {"value": 100.0, "ci_low": 100.0, "ci_high": 100.0}
+    assert b["metrics"]["driving_score"]["value"] == pytest.approx(30.0)
+    assert 0.0 <= b["metrics"]["driving_score"]["ci_low"] < 30.0 < b["metrics"]["driving_score"]["ci_high"] <= 60.0
+    assert b["metrics"]["success_rate_pct"]["value"] == 0.0
+    md = (tmp_path / "reports" / "cl" / "report.md").read_text()
+    assert "| A (ours) | **100.00** [100.00, 100.00]" in md
+    assert sorted(p.name for p in (tmp_path / "reports" / "cl" / "figures").iterdir()) == [
+        "x_driving_score.png", "x_success_rate_pct.png"]
