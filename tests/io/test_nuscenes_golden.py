@@ -221,6 +221,8 @@ def test_decimals_round_and_written_file_round_trips(tmp_path):
     ("ref:sample_annotation:instance_token", "field 'instance_token': refers to"),
     ("drop:ego_pose:translation", "ego_pose.json: ego_pose 'ep0-0': field 'translation': missing field"),
     ("garbage:scene.json", "scene.json: malformed JSON"),
+    ("bad:sample_annotation:size", "sample_annotation 'ann-0-0-instA': field 'size': expected 3 numbers"),
+    ("bad:ego_pose:rotation", "ego_pose 'ep0-0': field 'rotation': expected 4 numbers"),
 ])
 def test_bad_tables_name_file_record_and_field(tmp_path, breakage, message):
     folder = write_tables(tmp_path, [{"name": "scene-0103", "poses": straight_poses(3),
@@ -235,6 +237,8 @@ def test_bad_tables_name_file_record_and_field(tmp_path, breakage, message):
         rows = json.loads((folder / f"{table}.json").read_text())
         if kind == "ref":
             rows[0][field] = "no-such-token"
+        elif kind == "bad":
+            rows[0][field] = [1.0, "big", 2.0]
         else:
             del rows[0][field]
         (folder / f"{table}.json").write_text(json.dumps(rows))

@@ -138,6 +138,21 @@ def _round(a: np.ndarray, decimals: int | None) -> list:
     return (a if decimals is None else np.round(a, decimals) + 0.0).tolist()  # + 0.0: no -0.0
 
 
+def _numbers(t: _Tables, table: str, recs: list[dict[str, Any]], name: str, n: int) -> np.ndarray:
+    """Field ``name`` of every record as a float array [len(recs), n]; InputError naming a bad record."""
+    if not recs:
+        return np.zeros((0, n))
+    try:
+        arr = np.array([r[name] for r in recs])
+    except (KeyError, ValueError):  # a missing field, or rows of different lengths
+        arr = None
+    if arr is None or arr.dtype.kind not in "iuf" or arr.shape != (len(recs), n):
+        for r in recs:
+            t.vector(table, r, name, n)  # raises for the first bad record
+        raise input_error(f"expected {n} numbers per record", t.file(table), field=name)
+    return arr.astype(np.float64)
+
+
 def _scene_samples(t: _Tables, scene: dict[str, Any]) -> list[dict[str, Any]]:
     """The keyframe samples of a scene, walked from ``first_sample_token`` along ``next``."""
     out, seen = [], set()
@@ -209,8 +224,10 @@ def _scene_groundtruth(t: _Tables, scene: dict[str, Any], lidar_sd: dict[str, di
         d = axis @ R_f[k]
         return np.arctan2(d[..., 1], d[..., 0])
 
-    # annotations of this scene as arrays
-    ann_k, ann_inst, centres, axes, sizes = [], [], [], [], []
+    # annotations of this scene as arrays, in keyframe order (so a window of keyframes is a slice)
+    ann_k: list[int] = []
+    ann_inst: list[str] = []
+    ann_recs: list[dict[str, Any]] = []
     for k, s in enumerate(samples):
         seen: set[str] = set()
         for a in anns_of_sample.get(s["token"], ()):
@@ -223,13 +240,12 @@ def _scene_groundtruth(t: _Tables, scene: dict[str, Any], lidar_sd: dict[str, di
                 t.ref("sample_annotation", a, "instance_token", "instance")  # raises
             ann_k.append(k)
             ann_inst.append(inst)
-            centres.append(t.vector("sample_annotation", a, "translation", 3))
-            axes.append(t.vector("sample_annotation", a, "rotation", 4))
-            sizes.append(t.vector("sample_annotation", a, "size", 3))
-    ann_k_arr = np.array(ann_k, dtype=np.int64)
-    centres_arr = np.array(centres, float).reshape(-1, 3)
-    axes_arr = _quaternion_matrices(np.array(axes, float))[:, :, 0] if axes else np.zeros((0, 3))
-    sizes_arr = np.array(sizes, float).reshape(-1, 3)
+            ann_recs.append(a)
+    centres_arr = _numbers(t, "sample_annotation", ann_recs, "translation", 3)
+    axes_arr = _quaternion_matrices(_numbers(t, "sample_annotation", ann_recs, "rotation", 4))[:, :, 0]
+    sizes_arr = _numbers(t, "sample_annotation", ann_recs, "size", 3)
+    lengths, widths = sizes_arr[:, 1].tolist(), sizes_arr[:, 0].tolist()
+    bounds = np.searchsorted(np.array(ann_k, dtype=np.int64), np.arange(n + 1)).tolist()
 
     out = []
     for k, s in enumerate(samples):
@@ -269,29 +285,26 @@ def _scene_groundtruth(t: _Tables, scene: dict[str, Any], lidar_sd: dict[str, di
                 acc = ((q2 - q1) / d2 - (q1 - q0) / d1) / ((d1 + d2) / 2)
             else:
                 acc = np.zeros(2)
-        # agents in the window k .. k+HORIZON
+        # agents in the window k .. k+HORIZON (a slice of the scene's annotations)
         agents = []
-        sel = np.flatnonzero((ann_k_arr >= k) & (ann_k_arr <= k + HORIZON))
-        if len(sel):
-            a_xy = in_frame(k, centres_arr[sel])[:, :2]
-            a_yaw = heading(k, axes_arr[sel])
-            a_pose = np.column_stack([a_xy, a_yaw])
-            a_pose_l = _round(a_pose, decimals)
+        lo, hi = bounds[k], bounds[min(k + HORIZON + 1, n)]
+        if hi > lo:
+            a_pose = np.empty((hi - lo, 3))
+            a_pose[:, :2] = in_frame(k, centres_arr[lo:hi])[:, :2]
+            a_pose[:, 2] = heading(k, axes_arr[lo:hi])
             slot: dict[str, dict[str, Any]] = {}
-            for row, i in enumerate(sel):
-                inst = ann_inst[i]
+            for i, row, inst, kk in zip(range(lo, hi), _round(a_pose, decimals), ann_inst[lo:hi], ann_k[lo:hi]):
                 entry = slot.get(inst)
                 if entry is None:
                     entry = {"instance": inst, "category": category_of_instance[inst],
-                             "length_m": float(sizes_arr[i, 1]), "width_m": float(sizes_arr[i, 0]),
+                             "length_m": lengths[i], "width_m": widths[i],
                              "present": None, "future": [None] * HORIZON}
                     slot[inst] = entry
                     agents.append(entry)
-                step = int(ann_k_arr[i]) - k
-                if step == 0:
-                    entry["present"] = a_pose_l[row]
+                if kk == k:
+                    entry["present"] = row
                 else:
-                    entry["future"][step - 1] = a_pose_l[row]
+                    entry["future"][kk - k - 1] = row
         calib_yaw = float(np.arctan2(R_c[k][1, 0], R_c[k][0, 0]))
         out.append({
             "token": s["token"], "scene": scene_name, "timestamp_us": stamps[k],

@@ -153,20 +153,24 @@ def world_tables(world: World) -> dict[str, list[dict[str, Any]]]:
             ks = np.flatnonzero(agent.annotated)
             ann_tokens = [tok("sample_annotation", scene.index, a_index, k) for k in ks]
             w, l, h = agent.size_wlh
-            for j, k in enumerate(ks):
-                d = float(np.hypot(*(agent.xyz[k, :2] - ego_centre[k])))
-                attr = _attribute(agent.category, agent.role, float(agent.speed[k]))
-                vis = 4 if d < 20 else 3 if d < 35 else 2 if d < 45 else 1
-                vehicle_like = agent.category.startswith("vehicle.")
+            d = np.maximum(np.hypot(*(agent.xyz[ks, :2] - ego_centre[ks]).T), 1.0)
+            vis = np.select([d < 20, d < 35, d < 45], ["4", "3", "2"], "1").tolist()
+            half = agent.yaw[ks] / 2
+            quats = np.stack([np.cos(half), np.zeros_like(half), np.zeros_like(half), np.sin(half)], -1).tolist()
+            trans = np.round(agent.xyz[ks], 6).tolist()
+            lidar_pts = (4000.0 * w * h / d ** 2).astype(int).tolist()
+            radar_pts = (np.minimum(12.0, 250.0 / d).astype(int) if agent.category.startswith("vehicle.")
+                         else np.zeros(len(ks), dtype=int)).tolist()
+            speeds = agent.speed[ks].tolist()
+            last = len(ks) - 1
+            for j, k in enumerate(ks.tolist()):
+                attr = _attribute(agent.category, agent.role, speeds[j])
                 t["sample_annotation"].append({
                     "token": ann_tokens[j], "sample_token": sample_tokens[k], "instance_token": inst_token,
-                    "visibility_token": str(vis), "attribute_tokens": [attr_token[attr]] if attr else [],
-                    "translation": [round(float(v), 6) for v in agent.xyz[k]], "size": [w, l, h],
-                    "rotation": yaw_quaternion(float(agent.yaw[k])),
-                    "prev": ann_tokens[j - 1] if j > 0 else "",
-                    "next": ann_tokens[j + 1] if j + 1 < len(ks) else "",
-                    "num_lidar_pts": int(4000.0 * w * h / max(d, 1.0) ** 2),
-                    "num_radar_pts": int(min(12.0, 250.0 / max(d, 1.0))) if vehicle_like else 0})
+                    "visibility_token": vis[j], "attribute_tokens": [attr_token[attr]] if attr else [],
+                    "translation": trans[j], "size": [w, l, h], "rotation": quats[j],
+                    "prev": ann_tokens[j - 1] if j > 0 else "", "next": ann_tokens[j + 1] if j < last else "",
+                    "num_lidar_pts": lidar_pts[j], "num_radar_pts": radar_pts[j]})
             t["instance"].append({"token": inst_token, "category_token": cat_token[agent.category],
                                   "nbr_annotations": len(ks), "first_annotation_token": ann_tokens[0],
                                   "last_annotation_token": ann_tokens[-1]})
