@@ -119,18 +119,18 @@ class SceneGeometry:
                 lines["yellow"].append(line)
             else:
                 lines["white"].append(line)
-        self._border_buffers = {}
-        for colour, parts in lines.items():
-            geom = shapely.MultiLineString(parts) if parts else None
-            buffers = []
-            for level in BORDER_LEVELS_M:
-                if geom is None:
-                    buffers.append(None)
+        # one buffer of all painted lines per level (the border mask), and one of the yellow ones
+        # (the colour, asked only of painted points)
+        self._painted, self._yellow = [], []
+        white, yellow = lines["white"], lines["yellow"]
+        for level in BORDER_LEVELS_M:
+            for parts, out in ((white + yellow, self._painted), (yellow, self._yellow)):
+                if not parts:
+                    out.append(None)
                     continue
-                b = geom.buffer(level, cap_style="flat")
+                b = shapely.MultiLineString(parts).buffer(level, cap_style="flat")
                 shapely.prepare(b)
-                buffers.append(b)
-            self._border_buffers[colour] = buffers
+                out.append(b)
 
     @classmethod
     def from_network(cls, network: Any) -> "SceneGeometry":
@@ -147,15 +147,17 @@ class SceneGeometry:
 
     def border_colour(self, xy: np.ndarray, level: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(white, yellow) bool [K] for points [K, 2] and buffer level indices [K]."""
-        white = np.zeros(len(xy), dtype=bool)
+        painted = np.zeros(len(xy), dtype=bool)
         yellow = np.zeros(len(xy), dtype=bool)
-        for li in np.unique(level):
-            sel = level == li
-            for colour, out in (("white", white), ("yellow", yellow)):
-                geom = self._border_buffers[colour][int(li)]
-                if geom is not None:
-                    out[sel] = shapely.contains_xy(geom, xy[sel, 0], xy[sel, 1])
-        return white, yellow
+        for li in range(len(BORDER_LEVELS_M)):
+            sel = np.flatnonzero(level == li)
+            if len(sel) == 0 or self._painted[li] is None:
+                continue
+            painted[sel] = shapely.contains_xy(self._painted[li], xy[sel, 0], xy[sel, 1])
+            if self._yellow[li] is not None:
+                hit = sel[painted[sel]]
+                yellow[hit] = shapely.contains_xy(self._yellow[li], xy[hit, 0], xy[hit, 1])
+        return painted & ~yellow, yellow
 
 
 @dataclass(frozen=True)
@@ -229,7 +231,12 @@ class FrameRenderer:
         rows = np.arange(h)[:, None, None] + 0.5
         horizon = camera.horizon_row()
         t = np.clip(rows / max(horizon, 1.0), 0.0, 1.0)
-        self.background = np.broadcast_to(SKY_TOP * (1 - t) + SKY_HORIZON * t, (h, camera.width, 3)).copy()
+        self.background = np.round(np.broadcast_to(SKY_TOP * (1 - t) + SKY_HORIZON * t,
+                                                   (h, camera.width, 3))).astype(np.uint8)
+        fog = self.ground_fog[None, :, None]
+        #: colour of every ground pixel for each class (grass, road, white, yellow), fog applied: [4, G, 3]
+        self.palette = np.round(np.stack([GRASS, ROAD, WHITE, YELLOW])[:, None, :] * (1 - fog)
+                                + HAZE * fog).astype(np.uint8)
         self.uv = centres
 
     def render(self, geometry: SceneGeometry, ego_pose: Sequence[float],
@@ -246,12 +253,9 @@ class FrameRenderer:
         seg[0][self.ground_mask] = drivable
         seg[1][self.ground_mask] = white | yellow
 
-        colour = np.where(drivable[:, None], ROAD, GRASS)
-        colour = np.where(white[:, None], WHITE, colour)
-        colour = np.where(yellow[:, None], YELLOW, colour)
-        fog = self.ground_fog[:, None]
+        cls = drivable.astype(np.int64) + white * 1 + yellow * 2  # 0 grass, 1 road, 2 white, 3 yellow
         rgb = self.background.copy()
-        rgb[self.ground_mask] = colour * (1 - fog) + HAZE * fog
+        rgb[self.ground_mask] = self.palette[cls, np.arange(len(cls))]
 
         objects = np.zeros((h, w), dtype=bool)
         boxes = []
@@ -276,9 +280,9 @@ class FrameRenderer:
             if mask is None:
                 continue
             f = min(1.0, depth / self.max_range_m) ** 1.5 * 0.7
-            rgb[mask] = col * (1 - f) + HAZE * f
+            rgb[mask] = np.round(col * (1 - f) + HAZE * f).astype(np.uint8)
             objects |= mask
-        return RenderedFrame(np.clip(rgb, 0, 255).astype(np.uint8), seg, objects)
+        return RenderedFrame(rgb, seg, objects)
 
     def _fill_hull(self, uv: np.ndarray) -> np.ndarray | None:
         """Pixels whose centre lies in the convex hull of the projected corners [8, 2]."""
