@@ -131,11 +131,12 @@ def random_model_data(n: int = 24, image_hw: tuple[int, int] = (32, 64), horizon
         ego_status=np.stack([speed, np.zeros(n, np.float32), steer * 0.1], -1).astype(np.float32))
 
 
-#: reward_fn(data, sample indices [M], trajectories [M, T, 2], actions [M, 3], images [M, C, H, W]) -> [M]
-RewardFn = Callable[[ModelData, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+#: reward_fn(data, sample indices [M], trajectories [M, T, 2], actions [M, 3], controls [M, T+1, 3] | None) -> [M]
+RewardFn = Callable[..., np.ndarray]
 
 
-def proxy_reward(data: ModelData, idx: np.ndarray, traj: np.ndarray, action: np.ndarray) -> np.ndarray:
+def proxy_reward(data: ModelData, idx: np.ndarray, traj: np.ndarray, action: np.ndarray,
+                 controls: np.ndarray | None = None) -> np.ndarray:
     """Stand-in reward for data without masks: ``exp(-mean ||c - c_gt||^2 / 4)`` in (0, 1]."""
     err = ((traj - data.trajectory[idx]) ** 2).sum(-1).mean(-1)
     return np.exp(-err / 4.0)
@@ -159,23 +160,18 @@ def _find_version(root: Path) -> str:
     return found[0]
 
 
-def _read_png(path: Path) -> np.ndarray:
-    from matplotlib.image import imread
-
-    img = np.asarray(imread(path), dtype=np.float32)  # PNG -> float in [0, 1], [H, W, 3|4]
-    return img[..., :3].transpose(2, 0, 1)
-
-
 def load_model_data(data_dir: str, split: str) -> ModelData:
     """One split of a dataset folder written by ``vdrive-eval synth --camera`` (scenes whose split is
-    ``split``; ``all`` takes every scene).
+    ``split``; ``all`` takes every scene), read with :func:`vdrive_eval.synth.camera.load_camera_world`.
 
-    Mapping from the camera world (:mod:`vdrive_eval.synth.camera`): ``action = u_mean`` (the control
-    over the next 0.5 s, the same convention as the risky action ``risky_u[:, 0]``), ``trajectory =
-    future_xy``, ``heading = future_yaw``, ``command``, ``risky_* `` from the risky counterfactual,
-    ``ego_status = (speed, speed change / 0.5 s, yaw change / 0.5 s)`` from the previous sample (0 at
-    a scene's start, no future information). On the train split, samples whose 6 future steps are
-    not all valid are dropped (their targets are unknown); other splits keep every sample.
+    Mapping from the camera world: ``action = u_mean`` (the control over the next 0.5 s, the same
+    convention as the risky action ``risky_u[:, 0]`` and as :mod:`vdrive_eval.model.reward_data`),
+    ``prev_action`` / ``prev_command`` from the previous sample of the scene (``prev_index``),
+    ``trajectory = future_xy``, ``heading = future_yaw``, ``command``, ``risky_*`` from the risky
+    counterfactual, ``ego_status = (speed, speed change / 0.5 s, yaw change / 0.5 s)`` from the
+    previous sample (0 at a scene's start; no future information). ``extras`` keeps the camera world
+    and each sample's row in it (``rows``) for the rewards. On the train split, samples whose 6 future
+    steps are not all valid are dropped (their targets are unknown); other splits keep every sample.
 
     ``data_dir`` may also be ``random:N`` or ``random:N:SEED`` (:func:`random_model_data`, a
     development source; ``split`` ``val`` uses seed + 1).
@@ -191,83 +187,75 @@ def load_model_data(data_dir: str, split: str) -> ModelData:
         except (IndexError, ValueError):
             raise input_error(f"--data {text!r}: expected random:N or random:N:SEED") from None
         return random_model_data(n, seed=seed + (0 if split == "train" else 1))
-    from vdrive_eval.synth.camera import camera_of, load_camera_index, load_camera_scene
+    from vdrive_eval.synth.camera import load_camera_world
 
     root = Path(data_dir)
     if not root.is_dir():
         raise input_error("dataset folder not found", root)
     version = _find_version(root)
-    index = load_camera_index(root, version)
-    scenes = [sc for sc in index["scenes"] if split == "all" or sc["split"] == split]
-    if not scenes:
-        have = sorted({sc["split"] for sc in index["scenes"]})
-        raise input_error(f"no scene of split {split!r} (the camera world has {', '.join(have)})", root)
-    cols: dict[str, list] = {k: [] for k in ("tokens", "image", "seg", "prev_action", "prev_command", "action",
-                                             "command", "trajectory", "heading", "next_index", "risky_image",
-                                             "risky_seg", "risky_trajectory", "risky_action", "has_risky",
-                                             "ego_status", "valid", "agents_xy", "future_u")}
-    offset = 0
-    for sc in scenes:
-        z = load_camera_scene(root, version, sc["name"])
-        n = len(z["tokens"])
-        prev = np.maximum(np.arange(n) - 1, 0)
-        speed = z["speed_mps"].astype(np.float32)
-        yaw = z["ego_pose"][:, 2]
-        dyaw = np.angle(np.exp(1j * (yaw - yaw[prev])))
-        cols["tokens"] += [str(t) for t in z["tokens"]]
-        cols["image"].append(np.stack([_read_png(root / f) for f in z["image_files"]]))
-        cols["seg"].append(z["seg"].astype(np.float32))
-        cols["action"].append(z["u_mean"].astype(np.float32))
-        cols["prev_action"].append(z["u_mean"][prev].astype(np.float32))
-        cols["command"].append(z["command"].astype(np.int64))
-        cols["prev_command"].append(z["command_onehot"][prev].astype(np.float32))
-        cols["trajectory"].append(z["future_xy"].astype(np.float32))
-        cols["heading"].append(z["future_yaw"].astype(np.float32))
-        cols["valid"].append(z["future_valid"].astype(bool))
-        cols["next_index"].append(np.where(np.arange(n) < n - 1, offset + np.arange(n) + 1, -1))
-        cols["risky_image"].append(z["risky_rgb"].transpose(0, 3, 1, 2).astype(np.float32) / 255.0)
-        cols["risky_seg"].append(z["risky_seg"].astype(np.float32))
-        cols["risky_trajectory"].append(z["risky_xy"].astype(np.float32))
-        cols["risky_action"].append(z["risky_u"][:, 0].astype(np.float32))
-        cols["has_risky"].append(np.array([bool(k) for k in z["risky_kind"]]))
-        cols["ego_status"].append(np.stack([speed, (speed - speed[prev]) / 0.5, dyaw / 0.5], -1).astype(np.float32))
-        cols["agents_xy"].append(z["agents_xy"])
-        cols["future_u"].append(z["future_u"].astype(np.float32))
-        offset += n
-    a_max = max(a.shape[2] for a in cols["agents_xy"])
-    agents = np.concatenate([np.pad(a, ((0, 0), (0, 0), (0, a_max - a.shape[2]), (0, 0)), constant_values=np.nan)
-                             for a in cols.pop("agents_xy")])
-    future_u = np.concatenate(cols.pop("future_u"))
-    valid = np.concatenate(cols.pop("valid"))
-    arrays = {k: (v if k == "tokens" else np.concatenate(v)) for k, v in cols.items()}
-    data = ModelData(**arrays, extras={"drivable": arrays["seg"][:, 0] > 0.5, "agents_xy": agents,
-                                       "future_valid": valid, "future_u": future_u,
-                                       "camera": camera_of(index), "source": f"{root} ({version}, {split})"})
-    data.extras["reward_fn"] = paper_reward
+    world = load_camera_world(root, version, images=False)
+    a = world.arrays
+    rows = np.arange(len(world)) if split == "all" else np.flatnonzero(a["split"] == split)
+    if len(rows) == 0:
+        raise input_error(f"no sample of split {split!r} (the camera world has "
+                          f"{', '.join(sorted(set(a['split'].tolist())))})", root)
     if split == "train":
-        data = data.subset(np.flatnonzero(valid.all(axis=1)))
+        rows = rows[a["future_valid"][rows].all(axis=1)]
+    from vdrive_eval.synth.camera import decode_png
+
+    image = np.stack([decode_png(root / f) for f in a["image_files"][rows]]).transpose(0, 3, 1, 2)
+    prev = a["prev_index"][rows]
+    speed = a["speed_mps"].astype(np.float32)
+    yaw = a["ego_pose"][:, 2]
+    dyaw = np.angle(np.exp(1j * (yaw[rows] - yaw[prev])))
+    nxt = a["next_index"][rows]
+    remap = -np.ones(len(world), dtype=np.int64)
+    remap[rows] = np.arange(len(rows))
+    data = ModelData(
+        tokens=[str(t) for t in a["tokens"][rows]],
+        image=image.astype(np.float32) / 255.0, seg=a["seg"][rows].astype(np.float32),
+        prev_action=a["u_mean"][prev].astype(np.float32), prev_command=a["command_onehot"][prev].astype(np.float32),
+        action=a["u_mean"][rows].astype(np.float32), command=a["command"][rows].astype(np.int64),
+        trajectory=a["future_xy"][rows].astype(np.float32), heading=a["future_yaw"][rows].astype(np.float32),
+        next_index=np.where(nxt >= 0, remap[np.maximum(nxt, 0)], -1),
+        risky_image=a["risky_rgb"][rows].transpose(0, 3, 1, 2).astype(np.float32) / 255.0,
+        risky_seg=a["risky_seg"][rows].astype(np.float32), risky_trajectory=a["risky_xy"][rows].astype(np.float32),
+        risky_action=a["risky_u"][rows, 0].astype(np.float32),
+        has_risky=np.array([bool(k) for k in a["risky_kind"][rows]]),
+        ego_status=np.stack([speed[rows], (speed[rows] - speed[prev]) / 0.5, dyaw / 0.5], -1).astype(np.float32),
+        extras={"world": world, "rows": rows, "reward_fn": paper_reward, "data_dir": str(root.resolve()),
+                "source": f"{root} ({version}, {split})"})
     return data
 
 
 def paper_reward(data: ModelData, idx: np.ndarray, traj: np.ndarray, action: np.ndarray,
-                 config=None, rater=None) -> np.ndarray:
-    """The paper's ``R = omega_h R_h + omega_a R_a`` of state-action pairs (:mod:`vdrive_eval.model.rewards`).
+                 controls: np.ndarray | None = None, config=None, rater=None) -> np.ndarray:
+    """The paper's ``R = omega_h R_h + omega_a R_a`` of state-action pairs, computed by
+    :func:`vdrive_eval.model.reward_data.pair_rewards` (the offline reward dataset's definition).
 
-    ``R_h`` from the sample's drivable mask and the trajectory [M, T, 2] projected through its camera;
-    ``R_a`` from the built-in rater on (ego origin + trajectory, the sample's agents at k .. k+T),
-    without controls (only one action per pair is known). Where ``R_h`` cannot be evaluated (every
-    point outside the image) ``R = omega_a R_a``.
+    ``idx`` [M] samples of ``data``, ``traj`` [M, T, 2] (ego frame), ``action`` [M, 3]; ``controls``
+    [M, T+1, 3] for the rater's continuity term (default: the action held). NaN where ``R_h`` is not
+    evaluable (no trajectory point in the image).
     """
-    from vdrive_eval.model import rewards
+    from vdrive_eval.model.reward_data import pair_rewards
+    from vdrive_eval.model.rewards import RewardConfig
 
-    config = config or rewards.RewardConfig()
-    rater = rater or rewards.DistanceContinuityRater()
-    cam = data.extras["camera"]
-    out = np.empty(len(idx), dtype=np.float64)
-    for j, i in enumerate(idx):
-        rule = rewards.rule_reward(data.extras["drivable"][i], cam.project_ego_ground(np.asarray(traj[j], float)),
-                                   config)
-        ego = np.concatenate([np.zeros((1, 2)), np.asarray(traj[j], float)])
-        r_a = rewards.rater_reward(rater, rewards.SceneSummary(ego, 0.5, data.extras["agents_xy"][i]))
-        out[j] = rewards.combined_reward(rule.r_h, r_a, config) if rule.valid else config.omega_a * r_a
-    return out
+    rows = data.extras["rows"][np.asarray(idx)]
+    traj = np.asarray(traj, dtype=np.float64)
+    if controls is None:
+        controls = np.repeat(np.asarray(action, dtype=np.float64)[:, None], traj.shape[1] + 1, axis=1)
+    valid = np.ones(traj.shape[:2], dtype=bool)
+    return pair_rewards(data.extras["world"], rows, traj, valid, controls, config or RewardConfig(), rater)["reward"]
+
+
+def pair_controls(data: ModelData, source: str) -> np.ndarray | None:
+    """Controls [N, T+1, 3] the rater sees for the ``annotated`` (``future_u``) or ``risky`` (``risky_u``
+    with its last row held) pair of every sample; None without a camera world (the action is held)."""
+    world = data.extras.get("world")
+    if world is None:
+        return None
+    rows = data.extras["rows"]
+    if source == "annotated":
+        return world.arrays["future_u"][rows].astype(np.float64)
+    ru = world.arrays["risky_u"][rows].astype(np.float64)
+    return np.concatenate([ru, ru[:, -1:]], axis=1)

@@ -60,7 +60,7 @@ from torch import nn
 from vdrive_eval.errors import input_error
 from vdrive_eval.io.files import read_json, write_bytes_atomic, write_json_atomic, write_text_atomic
 from vdrive_eval.model import cvqvae
-from vdrive_eval.model.data import COMMAND_NAMES, ModelData, load_model_data, reward_fn_for
+from vdrive_eval.model.data import COMMAND_NAMES, ModelData, load_model_data, pair_controls, reward_fn_for
 from vdrive_eval.model.diffusion import DiffusionQL, QLConfig
 from vdrive_eval.model.dpo import dpo_loss
 from vdrive_eval.model.refine import make_refiner
@@ -550,7 +550,8 @@ def _stage_reward_dataset(cfg, data, rt, run, progress, models: Models, seed):
     future = data.future()
     codes_now = _encode(tok, data.image, data.trajectory, device).cpu().numpy()
     parts.append({"codes": codes_now, "prev_action": data.prev_action, "command": data.prev_command,
-                  "action": data.action, "reward": reward(data, idx_all, data.trajectory, data.action),
+                  "action": data.action,
+                  "reward": reward(data, idx_all, data.trajectory, data.action, pair_controls(data, "annotated")),
                   "next_codes": codes_now[future], "next_prev_action": data.action,
                   "next_command": onehot[data.command], "done": (data.next_index < 0).astype(np.float32),
                   "source": np.zeros(n, np.int64)})
@@ -561,7 +562,8 @@ def _stage_reward_dataset(cfg, data, rt, run, progress, models: Models, seed):
         codes_r_next = _encode(tok, data.risky_image[r], data.risky_trajectory[r], device).cpu().numpy()
         parts.append({"codes": codes_r, "prev_action": data.prev_action[r], "command": data.prev_command[r],
                       "action": data.risky_action[r],
-                      "reward": reward(data, r, data.risky_trajectory[r], data.risky_action[r]),
+                      "reward": reward(data, r, data.risky_trajectory[r], data.risky_action[r],
+                                       None if pair_controls(data, "risky") is None else pair_controls(data, "risky")[r]),
                       "next_codes": codes_r_next, "next_prev_action": data.risky_action[r],
                       "next_command": onehot[data.command[r]], "done": np.ones(len(r), np.float32),
                       "source": np.ones(len(r), np.int64)})
@@ -578,10 +580,14 @@ def _stage_reward_dataset(cfg, data, rt, run, progress, models: Models, seed):
                       "source": np.full(n, 2, np.int64)})
     bar.step()
     table = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    evaluable = np.isfinite(table["reward"])  # R_h needs a trajectory point in the image
+    rows = []
+    for i, name in enumerate(("annotated", "risky", "vla")):
+        m = table["source"] == i
+        rows.append({"source": name, "pairs": int(m.sum()), "excluded_not_evaluable": int((m & ~evaluable).sum()),
+                     "reward_mean": float(table["reward"][m & evaluable].mean()) if (m & evaluable).any() else ""})
+    table = {k: v[evaluable] for k, v in table.items()}
     table["reward"] = table["reward"].astype(np.float32)
-    rows = [{"source": name, "pairs": int((table["source"] == i).sum()),
-             "reward_mean": float(table["reward"][table["source"] == i].mean()) if (table["source"] == i).any() else "",
-             } for i, name in enumerate(("annotated", "risky", "vla"))]
     return {"transitions": {k: torch.as_tensor(v) for k, v in table.items()}}, rows, table
 
 
@@ -699,7 +705,8 @@ def train(cfg: dict, data: ModelData, run_dir: str | os.PathLike, device: str = 
     rt.barrier()
     if rt.is_main:
         write_json_atomic(run.path / "data.json", {"image_shape": list(data.image_shape), "horizon": data.horizon,
-                                                   "train_samples": len(data)})
+                                                   "train_samples": len(data),
+                                                   "data_dir": data.extras.get("data_dir")})
     models = Models(cfg)
     summary: dict[str, Any] = {"run_dir": str(run.path), "train_samples": len(data), "stages": {},
                                "is_main": rt.is_main, "world_size": rt.world}
