@@ -90,6 +90,13 @@ def test_synth_rejects_bad_arguments(tmp_path):
     assert runner.invoke(main, ["synth", "--out", str(tmp_path), "--scenes", "0"]).exit_code == 2
     result = runner.invoke(main, ["synth", "--out", str(tmp_path), "--scenes", "1", "--version", "a/b"])
     assert result.exit_code == 2 and "bad version name" in result.output
+    result = runner.invoke(main, ["synth", "--out", str(tmp_path), "--scenes", "1", "--scene-length", "9", "5"])
+    assert result.exit_code == 2 and "bad scene length range" in result.output
+
+
+def test_synth_scene_length(tmp_path):
+    result = CliRunner().invoke(main, ["synth", "--out", str(tmp_path), "--scenes", "2", "--scene-length", "7", "7"])
+    assert result.exit_code == 0 and "14 samples" in result.output
 
 
 @pytest.mark.parametrize("args", [["synth", "--help"], ["gt", "--help"], ["gt", "build", "--help"]])

@@ -265,3 +265,68 @@ def test_sample_without_lidar_keyframe_is_named(tmp_path):
     (folder / "sample_data.json").write_text(json.dumps(rows))
     with pytest.raises(InputError, match="sample 's0k1': no keyframe LIDAR_TOP sample_data"):
         build_groundtruth(tmp_path, "v1.0-mini")
+
+
+# --- properties ---------------------------------------------------------------------------------
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+def _turning_scene(theta: float, tx: float, ty: float) -> dict:
+    """A left-turning drive with three agents, moved rigidly by (theta, tx, ty)."""
+    c, s = math.cos(theta), math.sin(theta)
+
+    def move(x, y, yaw):
+        return (c * x - s * y + tx, s * x + c * y + ty, yaw + theta)
+
+    poses = [move(6.0 * math.sin(0.12 * k) / 0.12, 6.0 * (1 - math.cos(0.12 * k)) / 0.12, 0.12 * k) for k in range(9)]
+    anns = {}
+    for k in range(9):
+        anns[k] = [("car", "vehicle.car", *move(20.0 + 3 * k, -3.5, 0.05 * k), 1.9, 4.5)]
+        if k % 3:
+            anns[k].append(("ped", "human.pedestrian.adult", *move(15.0, 8.0 - 0.6 * k, -math.pi / 2), 0.7, 0.7))
+        if k >= 4:
+            anns[k].append(("bus", "vehicle.bus.rigid", *move(40.0 - 5 * k, 3.5, math.pi), 2.9, 11.0))
+    return {"name": "scene-0103", "poses": poses, "anns": anns}
+
+
+@settings(max_examples=15, deadline=None)
+@given(theta=st.floats(-math.pi, math.pi), tx=st.floats(-5000, 5000), ty=st.floats(-5000, 5000))
+def test_moving_the_whole_scene_rigidly_changes_nothing(tmp_path_factory, theta, tx, ty):
+    base_root, moved_root = tmp_path_factory.mktemp("base"), tmp_path_factory.mktemp("moved")
+    write_tables(base_root, [_turning_scene(0.0, 0.0, 0.0)])
+    write_tables(moved_root, [_turning_scene(theta, tx, ty)])
+    for frame in ("ego", "lidar_top"):
+        a = build_groundtruth(base_root, "v1.0-mini", frame=frame)["samples"]
+        b = build_groundtruth(moved_root, "v1.0-mini", frame=frame)["samples"]
+        for sa, sb in zip(a, b, strict=True):
+            assert sa["command"] == sb["command"] and sa["ego_future_valid"] == sb["ego_future_valid"]
+            np.testing.assert_allclose(sa["ego_future"], sb["ego_future"], atol=1e-6)
+            np.testing.assert_allclose(sa["ego_past"], sb["ego_past"], atol=1e-6)
+            np.testing.assert_allclose(list(sa["ego_status"].values()), list(sb["ego_status"].values()), atol=1e-5)
+            for xa, xb in zip(sa["agents"], sb["agents"], strict=True):
+                assert xa["instance"] == xb["instance"]
+                for pa, pb in zip([xa["present"], *xa["future"]], [xb["present"], *xb["future"]]):
+                    assert (pa is None) == (pb is None)
+                    if pa is not None:
+                        np.testing.assert_allclose(pa[:2], pb[:2], atol=1e-6)
+                        assert math.cos(pa[2] - pb[2]) == pytest.approx(1.0, abs=1e-9)
+
+
+def test_turning_scene_commands_left(tmp_path):
+    write_tables(tmp_path, [_turning_scene(0.0, 0.0, 0.0)])
+    assert build_groundtruth(tmp_path, "v1.0-mini")["samples"][0]["command"] == "left"
+
+
+def test_record_order_does_not_change_the_ground_truth(tmp_path):
+    folder = write_tables(tmp_path / "a", [_turning_scene(0.3, 10.0, -20.0)])
+    ref = build_groundtruth(tmp_path / "a", "v1.0-mini")
+    rng = np.random.default_rng(0)
+    for name in ("sample", "sample_data", "ego_pose", "sample_annotation", "instance", "category"):
+        rows = json.loads((folder / f"{name}.json").read_text())
+        rows = [rows[i] for i in rng.permutation(len(rows))]
+        (folder / f"{name}.json").write_text(json.dumps(rows))
+    shuffled = build_groundtruth(tmp_path / "a", "v1.0-mini")
+    for sa, sb in zip(ref["samples"], shuffled["samples"], strict=True):
+        assert {k: v for k, v in sa.items() if k != "agents"} == {k: v for k, v in sb.items() if k != "agents"}
+        assert sorted(sa["agents"], key=lambda x: x["instance"]) == sorted(sb["agents"], key=lambda x: x["instance"])

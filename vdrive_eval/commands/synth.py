@@ -17,9 +17,11 @@ from vdrive_eval.errors import input_error
 @click.option("--version", "version", default="v1.0-mini", show_default=True, help="nuScenes version folder name.")
 @click.option("--val-fraction", type=click.FloatRange(0.0, 1.0), default=0.25, show_default=True,
               help="Fraction of scenes named after nuScenes val scenes (the rest get train names).")
+@click.option("--scene-length", type=(click.IntRange(min=1), click.IntRange(min=1)), default=(25, 41),
+              show_default=True, help="MIN MAX keyframes per scene (3 scenes in 4 get MAX-2..MAX).")
 @click.option("--camera", is_flag=True,
               help="Afterwards render the front camera (vdrive_eval.synth.camera.render_camera).")
-def synth(out, n_scenes, seed, version, val_fraction, camera):
+def synth(out, n_scenes, seed, version, val_fraction, scene_length, camera):
     """Write a synthetic world as nuScenes tables that nuscenes-devkit loads.
 
     Scenes drive straight, along curves, turn left/right at intersections, stop behind a braking
@@ -31,10 +33,12 @@ def synth(out, n_scenes, seed, version, val_fraction, camera):
     Example:
       vdrive-eval synth --out synth_data --scenes 32 --seed 0
       vdrive-eval gt build --dataroot synth_data --split val --out gt.json
+      vdrive-eval synth --out val_sized --scenes 150 --val-fraction 1 --scene-length 39 41
     """
     from vdrive_eval.synth.dataset import write_dataset  # noqa: PLC0415
 
-    info = write_dataset(out, n_scenes, seed=seed, version=version, val_fraction=val_fraction)
+    info = write_dataset(out, n_scenes, seed=seed, version=version, val_fraction=val_fraction,
+                         scene_length=tuple(scene_length))
     click.echo(f"wrote {info.folder}: {info.n_scenes} scenes ({info.n_val_scenes} val), {info.n_samples} samples, "
                f"{info.n_instances} instances, {info.n_annotations} annotations")
     if camera:
