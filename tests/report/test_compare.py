@@ -32,7 +32,7 @@ def test_identical_planners_differ_by_zero_with_p_one():
     c = run(gt, noisy(gt, 0.3, 0, "x"), noisy(gt, 0.3, 0, "y"), n_bootstrap=50, n_permutations=50)
     for m in c["metrics"].values():
         assert m["diff_b_minus_a"] == 0.0 and m["ci_low"] == 0.0 and m["ci_high"] == 0.0
-        assert m["p_value"] == 1.0 and m["better"] is None
+        assert m["p_value"] == 1.0 and m["better"] is None and m["significant"] is False
     assert c["per_sample_better"]["l2_mean_m"] == {"a_better": 0, "b_better": 0, "ties": 20}
 
 
@@ -47,6 +47,8 @@ def test_hand_computed_difference_and_bootstrap_bounds():
     assert m["a"] == 0.0 and m["b"] == pytest.approx(0.75) and m["diff_b_minus_a"] == pytest.approx(0.75)
     assert 0.0 <= m["ci_low"] < 0.75 < m["ci_high"] <= 2.0
     assert m["better"] == "exact"
+    # 4 scenes: the smallest sign-flip p is 2/16, so even this clear difference is not "significant"
+    assert m["p_value"] >= 0.1 and m["significant"] is False
     assert c["per_sample_better"]["l2_mean_m"] == {"a_better": 10, "b_better": 0, "ties": 10}
     assert c["n_scenes"] == 4 and c["n_samples_common"] == 20
     top = c["top_differences"]
@@ -128,6 +130,7 @@ def test_cli_compare_json_and_errors(tmp_path):
     assert r.exit_code == 0, r.output
     c = json.loads(r.output)
     assert c["format"] == "vdrive-eval/comparison" and c["metrics"]["l2_avg_m"]["better"] == "b"
+    assert c["metrics"]["l2_avg_m"]["significant"] is False  # 4 scenes: p >= 2/16
     md = CliRunner().invoke(main, ["compare", str(a), str(b), "--gt", str(gp), "--bootstrap", "20",
                                    "--permutations", "20", "--format", "markdown"]).output
     assert "95% CI (scenes)" in md and "Samples where they differ most" in md
@@ -137,3 +140,11 @@ def test_cli_compare_json_and_errors(tmp_path):
     assert r.exit_code == 2 and "holds no predictions" in r.output
     r = CliRunner().invoke(main, ["compare", str(a), str(tmp_path / "missing.json"), "--gt", str(gp)])
     assert r.exit_code == 2
+
+
+def test_a_consistent_difference_over_many_scenes_is_significant():
+    gt = world(n_scenes=12, per_scene=2)
+    b = shifted(gt, {f"scene-{s:04d}": 0.2 + 0.05 * s for s in range(12)}, "b")
+    c = run(gt, shifted(gt, 0.0, "a"), b, n_bootstrap=200, n_permutations=500, seed=0)
+    m = c["metrics"]["l2_avg_m"]
+    assert m["p_value"] < 0.01 and m["ci_low"] > 0 and m["better"] == "a" and m["significant"] is True

@@ -157,9 +157,11 @@ def compare_stepvalues(sv_a: StepValues, sv_b: StepValues, gt: GroundTruth, prot
         better = None
         if np.isfinite(diff[i]) and abs(diff[i]) > 1e-12:
             better = method_b if diff[i] < 0 else method_a
+        significant = bool(better is not None and np.isfinite(pv[i]) and pv[i] < 0.05
+                           and np.isfinite(lo[i]) and (lo[i] > 0 or hi[i] < 0))
         metrics[m.key] = {"a": _none(ma[i]), "b": _none(mb[i]), "diff_b_minus_a": _none(diff[i]),
                           "ci_low": _none(lo[i]), "ci_high": _none(hi[i]), "p_value": _none(pv[i]),
-                          "better": better, "lower_is_better": True}
+                          "better": better, "significant": significant, "lower_is_better": True}
 
     l2a, cola = per_sample_scores(sv_a)
     l2b, colb = per_sample_scores(sv_b)
@@ -218,7 +220,8 @@ def _lines(c: dict[str, Any]) -> tuple[list[str], list[list[str]], list[str], li
     for m in OPENLOOP_METRICS:
         r = c["metrics"][m.key]
         body.append([f"{m.label} ({m.unit}) ↓", _f(r["a"]), _f(r["b"]), _f(r["diff_b_minus_a"]),
-                     f"[{_f(r['ci_low'])}, {_f(r['ci_high'])}]", _p(r["p_value"]), r["better"] or "tie"])
+                     f"[{_f(r['ci_low'])}, {_f(r['ci_high'])}]", _p(r["p_value"]),
+                     (r["better"] + (" *" if r["significant"] else "")) if r["better"] else "tie"])
     thead = ["token", "scene", "command", f"L2 {c['method_a']} (m)", f"L2 {c['method_b']} (m)",
              f"col steps {c['method_a']}", f"col steps {c['method_b']}"]
     tbody = [[t["token"], t["scene"], t["command"], _f(t["l2_a_m"]), _f(t["l2_b_m"]), str(t["collision_steps_a"]),
@@ -234,7 +237,8 @@ def _summary_lines(c: dict[str, Any]) -> list[str]:
             f"samples with lower mean L2: {c['method_a']} {pb['l2_mean_m']['a_better']}, "
             f"{c['method_b']} {pb['l2_mean_m']['b_better']}, equal {pb['l2_mean_m']['ties']}",
             f"samples with fewer colliding steps: {c['method_a']} {pb['collision_steps']['a_better']}, "
-            f"{c['method_b']} {pb['collision_steps']['b_better']}, equal {pb['collision_steps']['ties']}"]
+            f"{c['method_b']} {pb['collision_steps']['b_better']}, equal {pb['collision_steps']['ties']}",
+            "better: the lower point estimate; * = p < 0.05 and the interval excludes 0"]
 
 
 def render_comparison(c: dict[str, Any], fmt: str) -> str:

@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# CI regression gate: evaluate the stored predictions and compare every headline metric with the
+# committed baseline (benchmarks/baselines/<name>.<protocol>.json). Exit 1 on a regression beyond the
+# tolerances of `vdrive-eval check`, 2 on unusable input, 0 otherwise.
+#
+#   benchmarks/ci_gate.sh            # check
+#   benchmarks/ci_gate.sh --update   # after an intended change: rewrite the baselines (commit them)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+VDRIVE_EVAL=${VDRIVE_EVAL:-vdrive-eval}
+update=()
+if [[ "${1:-}" == "--update" ]]; then update=(--update); fi
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+status=0
+for protocol in vdrive uniad; do
+  for name in constant_velocity ego_mlp; do
+    pred="predictions/$name.json"
+    base="benchmarks/baselines/$name.$protocol.json"
+    "$VDRIVE_EVAL" openloop "$pred" --protocol "$protocol" --format json --out "$tmp/$name.$protocol.json" 2>/dev/null
+    echo "== $pred ($protocol)"
+    "$VDRIVE_EVAL" check "$tmp/$name.$protocol.json" --baseline "$base" "${update[@]}" || status=$?
+    if [[ $status -ne 0 ]]; then break 2; fi
+  done
+done
+exit $status
