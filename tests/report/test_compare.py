@@ -17,6 +17,7 @@ from vdrive_eval.config import load_protocol
 from vdrive_eval.evaluate import step_values
 from vdrive_eval.io.groundtruth import groundtruth_from_dict
 from vdrive_eval.io.predictions import predictions_from_dict
+from vdrive_eval.evaluate import summarize
 from vdrive_eval.report.compare import compare
 
 VDRIVE = load_protocol("vdrive")
@@ -148,3 +149,26 @@ def test_a_consistent_difference_over_many_scenes_is_significant():
     c = run(gt, shifted(gt, 0.0, "a"), b, n_bootstrap=200, n_permutations=500, seed=0)
     m = c["metrics"]["l2_avg_m"]
     assert m["p_value"] < 0.01 and m["ci_low"] > 0 and m["better"] == "a" and m["significant"] is True
+
+
+@pytest.mark.parametrize("protocol", ["vdrive", "uniad", "vad"])
+def test_scene_statistics_path_equals_summarize_on_repeated_rows(protocol):
+    # the bootstrap reweights per-scene sums; summarize() on the same rows repeated must give the same numbers
+    from vdrive_eval.report.compare import SceneStats, scene_groups  # noqa: PLC0415
+
+    proto = load_protocol(protocol)
+    gt_raw = world(n_scenes=5, per_scene=4)
+    if proto.frame == "lidar_top":
+        pytest.importorskip("cv2")
+    gt = groundtruth_from_dict(gt_raw)
+    sv = step_values(predictions_from_dict(shifted(gt_raw, {"scene-0001": 2.2, "scene-0003": 1.0}), "p"), gt, proto)
+    groups = scene_groups(gt.scenes, np.flatnonzero(sv.included))
+    stats = SceneStats.of(sv, groups)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        draw = rng.integers(0, len(groups), len(groups))
+        w = np.bincount(draw, minlength=len(groups))[None, :]
+        rows = np.concatenate([groups[i] for i in draw])
+        m = summarize(sv, proto, rows)["metrics"]
+        expected = [np.nan if m[k] is None else m[k] for k in m]
+        np.testing.assert_allclose(stats.metrics(w, proto)[0], expected, rtol=1e-12, atol=1e-12)

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import io
 import json
-from dataclasses import replace
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
@@ -31,6 +31,7 @@ from vdrive_eval.errors import input_error
 from vdrive_eval.evaluate import METRIC_KEYS, StepValues, step_values, summarize
 from vdrive_eval.io.groundtruth import GroundTruth
 from vdrive_eval.io.predictions import Predictions
+from vdrive_eval.metrics.reduce import StepStats, horizon_columns
 from vdrive_eval.report.metrics_file import OPENLOOP_METRICS
 
 COMPARE_FORMAT = "vdrive-eval/comparison"
@@ -52,52 +53,82 @@ def scene_groups(scenes: np.ndarray, rows: np.ndarray) -> list[np.ndarray]:
     return [np.array(g, dtype=np.int64) for g in groups.values()]
 
 
+@dataclass(frozen=True)
+class SceneStats:
+    """Per-scene sufficient statistics of one evaluation (S scenes, T steps), as :class:`StepStats` sums.
+
+    A resample or a sign flip only reweights or swaps whole scenes, so every bootstrap or
+    permutation statistic is ``weights @ sums`` followed by the same reduction :func:`summarize` uses
+    (``StepStats.per_step`` then ``horizon_columns``); ``tests/report/test_compare.py`` checks that the
+    two paths agree on repeated rows.
+    """
+
+    l2_total: np.ndarray  # [S, T]
+    l2_count: np.ndarray
+    col_total: np.ndarray
+    col_count: np.ndarray
+
+    @classmethod
+    def of(cls, sv: StepValues, groups: list[np.ndarray]) -> "SceneStats":
+        parts = [(StepStats.of(sv.l2[g], sv.l2_counted[g]),
+                  StepStats.of(sv.collision[g].astype(np.float64), sv.collision_counted[g])) for g in groups]
+        return cls(np.array([a.total for a, _ in parts]), np.array([a.count for a, _ in parts]),
+                   np.array([b.total for _, b in parts]), np.array([b.count for _, b in parts]))
+
+    def metrics(self, weights: np.ndarray, protocol: Protocol) -> np.ndarray:
+        """[B, 8] metrics for scene weights [B, S] (how often each scene is drawn)."""
+        w = np.asarray(weights)
+        out = np.empty((w.shape[0], len(METRIC_KEYS)))
+        l2_t, l2_c = w @ self.l2_total, w @ self.l2_count
+        col_t, col_c = w @ self.col_total, w @ self.col_count
+        for b in range(w.shape[0]):
+            l2 = StepStats(l2_t[b], l2_c[b]).per_step()
+            col = StepStats(col_t[b], col_c[b]).per_step() * 100.0
+            out[b] = horizon_columns(l2, protocol.steps_per_column, protocol.reduction) + \
+                horizon_columns(col, protocol.steps_per_column, protocol.reduction)
+        return out
+
+    def swapped(self, other: "SceneStats", flip: np.ndarray) -> tuple["SceneStats", "SceneStats"]:
+        """(self, other) with the scenes where ``flip`` [S] is true exchanged."""
+        f = flip[:, None]
+        pairs = [(np.where(f, getattr(other, k), getattr(self, k)), np.where(f, getattr(self, k), getattr(other, k)))
+                 for k in ("l2_total", "l2_count", "col_total", "col_count")]
+        return SceneStats(*[p[0] for p in pairs]), SceneStats(*[p[1] for p in pairs])
+
+
 def bootstrap_metrics(svs: list[StepValues], protocol: Protocol, groups: list[np.ndarray], n_bootstrap: int,
                       rng: np.random.Generator, progress: Progress = None) -> np.ndarray:
     """[n_bootstrap, len(svs), 8] metrics of every planner on the same scene resamples."""
-    out = np.empty((n_bootstrap, len(svs), len(METRIC_KEYS)))
     s = len(groups)
-    for b in range(n_bootstrap):
-        rows = np.concatenate([groups[i] for i in rng.integers(0, s, s)])
-        for j, sv in enumerate(svs):
-            out[b, j] = _metric_vector(sv, protocol, rows)
+    stats = [SceneStats.of(sv, groups) for sv in svs]
+    draws = rng.integers(0, s, (n_bootstrap, s))
+    weights = np.zeros((n_bootstrap, s), dtype=np.int64)
+    np.add.at(weights, (np.repeat(np.arange(n_bootstrap), s), draws.ravel()), 1)
+    out = np.empty((n_bootstrap, len(svs), len(METRIC_KEYS)))
+    for lo in range(0, n_bootstrap, 200):
+        hi = min(n_bootstrap, lo + 200)
+        for j, st in enumerate(stats):
+            out[lo:hi, j] = st.metrics(weights[lo:hi], protocol)
         if progress is not None:
-            progress(b + 1, n_bootstrap)
+            progress(hi, n_bootstrap)
     return out
-
-
-def _swap(a: StepValues, b: StepValues, flip: np.ndarray) -> tuple[StepValues, StepValues]:
-    f2 = flip[:, None]
-
-    def mix(x, y, f):
-        return np.where(f, y, x), np.where(f, x, y)
-
-    fields = {}
-    for name, f in (("l2", f2), ("l2_counted", f2), ("collision", f2), ("collision_counted", f2), ("included", flip)):
-        fields[name] = mix(getattr(a, name), getattr(b, name), f)
-    return (replace(a, **{k: v[0] for k, v in fields.items()}), replace(b, **{k: v[1] for k, v in fields.items()}))
 
 
 def permutation_pvalues(sv_a: StepValues, sv_b: StepValues, protocol: Protocol, groups: list[np.ndarray],
                         observed: np.ndarray, n_permutations: int, rng: np.random.Generator,
                         progress: Progress = None) -> np.ndarray:
     """[8] two-sided sign-flip p-values of ``observed`` = metrics(B) - metrics(A) (NaN where undefined)."""
-    rows = np.concatenate(groups)
-    n = len(sv_a.included)
-    scene_of = np.full(n, -1)
-    for i, g in enumerate(groups):
-        scene_of[g] = i
+    sa, sb = SceneStats.of(sv_a, groups), SceneStats.of(sv_b, groups)
+    flips = rng.random((n_permutations, len(groups))) < 0.5
+    ones = np.ones((1, len(groups)), dtype=np.int64)
     extreme = np.zeros(len(METRIC_KEYS))
     tol = 1e-12
     for p in range(n_permutations):
-        flip_scene = rng.random(len(groups)) < 0.5
-        flip = np.zeros(n, dtype=bool)
-        flip[rows] = flip_scene[scene_of[rows]]
-        pa, pb = _swap(sv_a, sv_b, flip)
-        d = _metric_vector(pb, protocol, rows) - _metric_vector(pa, protocol, rows)
+        pa, pb = sa.swapped(sb, flips[p])
+        d = pb.metrics(ones, protocol)[0] - pa.metrics(ones, protocol)[0]
         with np.errstate(invalid="ignore"):
             extreme += np.abs(d) >= np.abs(observed) - tol
-        if progress is not None:
+        if progress is not None and ((p + 1) % 100 == 0 or p + 1 == n_permutations):
             progress(p + 1, n_permutations)
     pv = (1.0 + extreme) / (1.0 + n_permutations)
     return np.where(np.isnan(observed), np.nan, pv)
