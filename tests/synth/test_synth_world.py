@@ -135,6 +135,8 @@ def test_scene_plan_rejects_impossible_requests():
     with pytest.raises(InputError, match="nuScenes has 150 and 700"):
         scene_plan(400, 0.5)
     assert [p[0] for p in scene_plan(4, 0.5)] == ["train", "val", "train", "val"]
+    assert [p[0] for p in scene_plan(2, 0.25)] == ["train", "val"]  # 0.5 rounds up
+    assert [p[0] for p in scene_plan(3, 0.0)] == ["train"] * 3
 
 
 def test_bicycle_step_golden_cases():

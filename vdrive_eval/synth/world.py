@@ -487,7 +487,7 @@ def scene_plan(n_scenes: int, val_fraction: float) -> list[tuple[str, str]]:
         raise input_error(f"expected a positive number of scenes, got {n_scenes!r}", field="scenes")
     if not 0.0 <= val_fraction <= 1.0:
         raise input_error(f"expected a fraction in [0, 1], got {val_fraction!r}", field="val_fraction")
-    n_val = int(round(n_scenes * val_fraction))
+    n_val = int(np.floor(n_scenes * val_fraction + 0.5))  # half up: 2 scenes x 0.25 -> 1 val scene
     val_names = ["scene-0103", "scene-0916"] + [n for n in split_scenes("val") if n not in ("scene-0103", "scene-0916")]
     # mini_train holds two val scenes (0553, 0796); train scenes take only names in ``train``
     train = split_scenes("train")
