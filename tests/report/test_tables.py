@@ -187,3 +187,13 @@ def test_closed_loop_user_row_from_bench2drive_results():
 def test_table_help_has_examples():
     for cmd in ("table", "compare", "check", "ablation", "plot"):
         assert "Example" in invoke(cmd, "--help").output
+
+
+def test_closed_loop_metrics_in_an_open_loop_table_exit_2(tmp_path):
+    from tests.report.test_gate import closed  # noqa: PLC0415
+
+    m = write(tmp_path / "c.json", closed())
+    r = CliRunner().invoke(main, ["table", "openloop", "--metrics", f"C={m}"])
+    assert r.exit_code == 2 and "holds closedloop metrics, not openloop" in r.output
+    md = CliRunner().invoke(main, ["table", "closedloop", "--metrics", f"C={m}", "--no-published"]).output
+    assert "| **C** | - | **50.00** | **30.00** | **100.00** | - |" in md

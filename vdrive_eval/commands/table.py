@@ -11,6 +11,14 @@ from vdrive_eval.config import DEFAULT_PROTOCOL
 from vdrive_eval.report.tables import FORMATS
 
 
+def _same_kind(rows, kind):
+    from vdrive_eval.errors import input_error  # noqa: PLC0415
+
+    for label, s in rows:
+        if s["kind"] != kind:
+            raise input_error(f"{label}: holds {s['kind']} metrics, not {kind} (vdrive-eval table {s['kind']} ...)")
+
+
 @click.command()
 @click.argument("kind", type=click.Choice(["openloop", "closedloop"]))
 @click.option("--method", "methods", multiple=True, metavar="LABEL=PATH",
@@ -55,6 +63,7 @@ def table(kind, methods, metrics, gt_path, dataroot, nusc_version, split, protoc
             gt = resolve_groundtruth(gt_path, dataroot, nusc_version, split)
             rows += openloop_summaries(to_eval, gt, load_protocol(protocol), notify=lambda m: click.echo(m, err=True))
         rows += saved_summaries(saved)
+        _same_kind(rows, kind)
         tables = [openloop_table(rows, published=published)]
     else:
         from vdrive_eval.closedloop import evaluate_closedloop  # noqa: PLC0415
@@ -63,8 +72,6 @@ def table(kind, methods, metrics, gt_path, dataroot, nusc_version, split, protoc
             click.echo(f"evaluating {label} ({path})", err=True)
             rows.append((label, evaluate_closedloop([path], routes=routes, ability_mode=ability_mode, method=label)))
         rows += saved_summaries(saved)
+        _same_kind(rows, kind)
         tables = closedloop_tables(rows, published=published)
-    for label, s in rows:
-        if s["kind"] != kind:
-            raise click.UsageError(f"{label}: holds {s['kind']} metrics, not {kind}")
     emit(render(tables, fmt), out)
