@@ -23,7 +23,7 @@ VERSION = "v1.0-mini"
 def dataset(tmp_path_factory):
     root = tmp_path_factory.mktemp("synth")
     # 6 train scenes: straight, turn left, stop behind a lead, curve, lane change, turn right
-    write_dataset(root, 6, seed=7, version=VERSION, val_fraction=0.0, scene_length=(16, 20))
+    write_dataset(root, 6, seed=7, version=VERSION, val_fraction=0.0, scene_length=(12, 14))
     nusc = nuscenes.NuScenes(version=VERSION, dataroot=str(root), verbose=False)
     gts = {f: build_groundtruth(root, VERSION, frame=f) for f in ("ego", "lidar_top")}
     return root, nusc, gts
@@ -113,8 +113,8 @@ def test_ego_future_command_and_agents_match_the_devkit(dataset, frame):
         assert _angle_close(got[:, 2], fut[:, 2])
         assert s["command"] == cmd
         commands.add(cmd)
-        if i % 6:
-            continue  # agents on every 6th sample keep the devkit side fast
+        if i % 4:
+            continue  # agents on every 4th sample keep the devkit side fast
         ref = _devkit_agents(nusc, sample, frame)
         assert {a["instance"] for a in s["agents"]} == set(ref)
         for a in s["agents"]:
