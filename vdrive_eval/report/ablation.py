@@ -36,6 +36,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -175,6 +176,14 @@ def load_spec(path: str | Path) -> Spec:
 
 # ------------------------------------------------------------------------------------------------ computing
 
+def display_path(path: str | Path) -> str:
+    """``path`` relative to the working directory when inside it (reports stay valid in a clone), else as is."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return os.path.normpath(str(path))
+
+
 def _interval(samples: np.ndarray) -> tuple[float | None, float | None]:
     ok = samples[np.isfinite(samples)]
     if len(ok) == 0:
@@ -217,7 +226,7 @@ def _openloop_axis(axis: Axis, gt: Any, protocol: Any, spec: Spec, progress: Pro
         for k_i, key in enumerate(METRIC_KEYS):
             lo, hi = _interval(boot[:, j, k_i]) if boot is not None else (None, None)
             metrics[key] = {"value": vals[key], "ci_low": lo, "ci_high": hi}
-        row = {"label": v.label, "file": str(v.path), "proposed": j == p_idx, "metrics": metrics,
+        row = {"label": v.label, "file": display_path(v.path), "proposed": j == p_idx, "metrics": metrics,
                "per_step": points[j]["per_step"], "n_excluded": int((~svs[j].included).sum())}
         if j != p_idx:
             obs = np.array([np.nan if vals[k] is None else vals[k] for k in METRIC_KEYS]) - \
@@ -262,7 +271,7 @@ def _closedloop_axis(axis: Axis, spec: Spec, progress: Progress) -> dict[str, An
             metrics[key] = {"value": s[key], "ci_low": lo, "ci_high": hi}
         for key in ("efficiency", "comfortness"):
             metrics[key] = {"value": s[key], "ci_low": None, "ci_high": None}
-        out_rows.append({"label": v.label, "file": str(v.path), "proposed": j == p_idx, "metrics": metrics,
+        out_rows.append({"label": v.label, "file": display_path(v.path), "proposed": j == p_idx, "metrics": metrics,
                          "n_records": s["n_records"], "n_routes": n})
     if len(labels) > 1:
         raise input_error(f"axis {axis.name!r}: variants were evaluated differently ({'; '.join(sorted(labels))})",
@@ -274,7 +283,7 @@ def _closedloop_axis(axis: Axis, spec: Spec, progress: Progress) -> dict[str, An
 def compute_ablation(spec: Spec, gt: Any = None, progress: Progress = None) -> dict[str, Any]:
     """All numbers of the report (JSON-ready)."""
     result: dict[str, Any] = {"format": "vdrive-eval/ablation", "version": 1, "name": spec.name, "title": spec.title,
-                              "kind": spec.kind, "spec": str(spec.source), "seed": spec.seed,
+                              "kind": spec.kind, "spec": display_path(spec.source), "seed": spec.seed,
                               "bootstrap": spec.bootstrap, "confidence": 0.95}
     if spec.kind == "openloop":
         from vdrive_eval.config import load_protocol  # noqa: PLC0415
@@ -286,7 +295,7 @@ def compute_ablation(spec: Spec, gt: Any = None, progress: Progress = None) -> d
             gt = load_groundtruth(spec.groundtruth or default_groundtruth_path())
         check_groundtruth(gt, protocol)
         result |= {"protocol": protocol.name, "protocol_version": protocol.version, "reduction": protocol.reduction,
-                   "ground_truth": gt.source, "dt_s": gt.dt_s,
+                   "ground_truth": display_path(gt.source), "dt_s": gt.dt_s,
                    "bootstrap_unit": "scene", "axes": [_openloop_axis(a, gt, protocol, spec, progress)
                                                       for a in spec.axes]}
     else:
@@ -418,6 +427,7 @@ def render_markdown(res: dict[str, Any]) -> str:
             out += [f"Evaluation: {ax['evaluation']}.", ""]
         head, body = _cells(ax, res["kind"], 2 if res["kind"] == "closedloop" else 3, lambda s: f"**{s}**")
         out += _md_table(head, body) + [""]
+        out += ["Inputs: " + "; ".join(f"{r['label']}: `{r['file']}`" for r in ax["rows"]) + ".", ""]
         diff = _diff_cells(ax, res["kind"], 3)
         if diff:
             out += ["Differences from the proposed variant (variant - proposed; negative = lower):", ""]
