@@ -172,8 +172,8 @@ def _lidar_keyframes(t: _Tables) -> dict[str, dict[str, Any]]:
     """sample token -> its keyframe LIDAR_TOP sample_data record."""
     channel_of_calib: dict[str, str] = {}
     for calib in t.rows["calibrated_sensor"]:
-        channel_of_calib[calib["token"]] = t.field("sensor", t.ref("calibrated_sensor", calib, "sensor_token", "sensor"),
-                                                   "channel")
+        sensor = t.ref("calibrated_sensor", calib, "sensor_token", "sensor")
+        channel_of_calib[calib["token"]] = t.field("sensor", sensor, "channel")
     out: dict[str, dict[str, Any]] = {}
     for sd in t.rows["sample_data"]:
         calib = sd.get("calibrated_sensor_token")
@@ -261,7 +261,10 @@ def _scene_groundtruth(t: _Tables, scene: dict[str, Any], lidar_sd: dict[str, di
         if valid.any():
             last = k + int(steps[valid][-1])
             x_lat = float(((T_l[last] - T_l[k]) @ R_l[k])[0])
-            command = "right" if x_lat >= COMMAND_THRESHOLD_M else "left" if x_lat <= -COMMAND_THRESHOLD_M else "straight"
+            if x_lat >= COMMAND_THRESHOLD_M:
+                command = "right"
+            elif x_lat <= -COMMAND_THRESHOLD_M:
+                command = "left"
         # past positions of the frame origin (the current one is the origin itself)
         def pos(j: int) -> np.ndarray:
             return in_frame(k, T_f[j])[:2]

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from vdrive_eval.io.files import write_bytes_atomic, write_text_atomic
+from vdrive_eval.synth.vehicle import EGO_CENTRE_AHEAD_M, LIDAR_TRANSLATION
 from vdrive_eval.synth.world import World
 
 #: v1.0 category names in the order of nuScenes' category.json (VAD's category index is this order).
@@ -51,7 +52,6 @@ TABLE_NAMES: tuple[str, ...] = (
     "attribute", "calibrated_sensor", "category", "ego_pose", "instance", "log", "map", "sample",
     "sample_annotation", "sample_data", "scene", "sensor", "visibility",
 )
-LIDAR_TRANSLATION = (0.985793, 0.0, 1.84019)
 LIDAR_YAW_RAD = -np.pi / 2
 
 
@@ -75,7 +75,8 @@ def _png_1x1() -> bytes:
     def chunk(kind: bytes, data: bytes) -> bytes:
         return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
     ihdr = struct.pack(">IIBBBBB", 1, 1, 8, 0, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\x00\x80")) + chunk(b"IEND", b"")
+    idat = zlib.compress(b"\x00\x80")  # one scanline: filter byte 0, one grey pixel
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
 
 
 def _attribute(category: str, role: str, speed: float) -> str | None:
@@ -147,7 +148,8 @@ def world_tables(world: World) -> dict[str, list[dict[str, Any]]]:
             t["ego_pose"].append({"token": sd_tokens[k], "timestamp": stamps[k],
                                   "rotation": yaw_quaternion(float(scene.ego.yaw[k])),
                                   "translation": [round(float(x), 6), round(float(y), 6), 0.0]})
-        ego_centre = scene.ego.xy + 1.486 * np.stack([np.cos(scene.ego.yaw), np.sin(scene.ego.yaw)], axis=-1)
+        heading = np.stack([np.cos(scene.ego.yaw), np.sin(scene.ego.yaw)], axis=-1)
+        ego_centre = scene.ego.xy + EGO_CENTRE_AHEAD_M * heading
         for a_index, agent in enumerate(scene.agents):
             inst_token = tok("instance", scene.index, a_index)
             ks = np.flatnonzero(agent.annotated)

@@ -36,7 +36,9 @@ from vdrive_eval.errors import input_error
 from vdrive_eval.io.splits import split_scenes
 from vdrive_eval.synth.geometry import Polyline, box_corners, boxes_overlap, rotation, wrap_angle
 from vdrive_eval.synth.roads import Layout, RoadNetwork, curve_layout, intersection_layout, straight_layout
-from vdrive_eval.synth.vehicle import BicycleParams, EgoRun, StopWindow, simulate_ego
+from vdrive_eval.io.nuscenes import EGO_LENGTH_M, EGO_WIDTH_M
+from vdrive_eval.synth.vehicle import (EGO_CENTRE_AHEAD_M, EGO_FRONT_M, BicycleParams, EgoRun, StopWindow,
+                                      simulate_ego, speed_limit_profile)
 
 BEHAVIOURS: tuple[str, ...] = ("straight", "turn_left", "stop_lead", "curve", "lane_change_left",
                                "turn_right", "stop_pedestrian", "lane_change_right")
@@ -47,7 +49,6 @@ SCENES_PER_LOG = 4
 KEYFRAME_DT_S = 0.5
 SIM_DT_S = 0.05
 ANNOTATION_RANGE_M = 50.0
-EGO_LENGTH_M, EGO_WIDTH_M, EGO_CENTRE_AHEAD_M = 4.084, 1.85, 1.486
 FIRST_TIMESTAMP_US = 1531000000000000
 
 #: category -> mean size [width, length, height] (m), close to nuScenes' per-class means.
@@ -216,7 +217,6 @@ def _ego_route(rng, behaviour: str, layout: Layout, lane_w: float, t_end: float,
 def _lead_profile(rng, route: Polyline, s_rear0: float, v0: float, cruise: float, t: np.ndarray,
                   length: float, brake: bool):
     """Integrate a lead vehicle on ``route``; returns rear-bumper arc length [N] and speed [N]."""
-    from vdrive_eval.synth.vehicle import speed_limit_profile
     v_allow = speed_limit_profile(route)
     t_brake = rng.uniform(2.0, 8.0) if brake else np.inf
     decel = rng.uniform(2.5, 4.5)
@@ -354,7 +354,6 @@ def _simulate_scene(rng: np.random.Generator, behaviour: str, n_kf: int):
     protos: list[_Proto] = []
     stops: tuple[StopWindow, ...] = ()
     lead_fn = None
-    from vdrive_eval.synth.vehicle import EGO_FRONT_M
     if behaviour == "stop_lead" or (behaviour in ("straight", "curve") and rng.random() < 0.4):
         brake = behaviour == "stop_lead"
         cat = "vehicle.car" if rng.random() < 0.85 else "vehicle.truck"
