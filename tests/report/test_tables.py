@@ -197,3 +197,7 @@ def test_closed_loop_metrics_in_an_open_loop_table_exit_2(tmp_path):
     assert r.exit_code == 2 and "holds closedloop metrics, not openloop" in r.output
     md = CliRunner().invoke(main, ["table", "closedloop", "--metrics", f"C={m}", "--no-published"]).output
     assert "| **C** | - | **50.00** | **30.00** | **100.00** | - |" in md
+    md = CliRunner().invoke(main, ["table", "closedloop", "--metrics", f"C={m}", "--avg-l2", "C=0.61"]).output
+    assert "| **C** | 0.61 | 50.00 | 30.00 | 100.00 | - |" in md and "| VDRive‡ [vdrive] | **0.55** |" in md
+    r = CliRunner().invoke(main, ["table", "closedloop", "--metrics", f"C={m}", "--avg-l2", "D=0.61"])
+    assert r.exit_code == 2 and "no method is labelled 'D'" in r.output

@@ -11,6 +11,21 @@ from vdrive_eval.config import DEFAULT_PROTOCOL
 from vdrive_eval.report.tables import FORMATS
 
 
+def _avg_l2(items, labels):
+    from vdrive_eval.errors import input_error  # noqa: PLC0415
+
+    out = {}
+    for item in items:
+        label, _, value = item.rpartition("=")
+        try:
+            out[label] = float(value)
+        except ValueError:
+            raise input_error(f"--avg-l2 {item!r}: expected LABEL=METRES") from None
+        if label not in labels:
+            raise input_error(f"--avg-l2 {item!r}: no method is labelled {label!r}")
+    return out
+
+
 def _same_kind(rows, kind):
     from vdrive_eval.errors import input_error  # noqa: PLC0415
 
@@ -31,13 +46,16 @@ def _same_kind(rows, kind):
 @click.option("--routes", type=click.Path(exists=True, dir_okay=False),
               help="Closed loop: the route XML the results were run on (bench2drive220.xml).")
 @click.option("--ability-mode", default="v003", show_default=True, help="Closed loop: v003, v004 or strict.")
+@click.option("--avg-l2", "avg_l2", multiple=True, metavar="LABEL=METRES",
+              help="Closed loop: the Avg. L2 column of Table 2 for a method (open-loop L2 over 2 s at 2 Hz, "
+                   "computed elsewhere). Repeatable.")
 @click.option("--published/--no-published", default=True, show_default=True,
               help="Print the paper's published rows above yours.")
 @click.option("--format", "fmt", type=click.Choice(FORMATS), default="markdown", show_default=True,
               help="latex is a complete booktabs document; latex-fragment only the table environments.")
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), help="Write here (atomically) instead of stdout.")
 def table(kind, methods, metrics, gt_path, dataroot, nusc_version, split, protocol, routes, ability_mode,
-          published, fmt, out):
+          avg_l2, published, fmt, out):
     """Render the paper's tables with your methods' rows below the published ones.
 
     The best value of each column is bold; a footnote names your rows' protocol and marks published
@@ -73,5 +91,5 @@ def table(kind, methods, metrics, gt_path, dataroot, nusc_version, split, protoc
             rows.append((label, evaluate_closedloop([path], routes=routes, ability_mode=ability_mode, method=label)))
         rows += saved_summaries(saved)
         _same_kind(rows, kind)
-        tables = closedloop_tables(rows, published=published)
+        tables = closedloop_tables(rows, published=published, avg_l2=_avg_l2(avg_l2, [lab for lab, _ in rows]))
     emit(render(tables, fmt), out)
