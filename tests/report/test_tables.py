@@ -10,6 +10,8 @@ import shutil
 import subprocess
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from click.testing import CliRunner
 
 from tests.conftest import shared_path
@@ -201,3 +203,24 @@ def test_closed_loop_metrics_in_an_open_loop_table_exit_2(tmp_path):
     assert "| **C** | 0.61 | 50.00 | 30.00 | 100.00 | - |" in md and "| VDRive‡ [vdrive] | **0.55** |" in md
     r = CliRunner().invoke(main, ["table", "closedloop", "--metrics", f"C={m}", "--avg-l2", "D=0.61"])
     assert r.exit_code == 2 and "no method is labelled 'D'" in r.output
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.lists(st.one_of(st.none(), st.floats(0, 100, allow_nan=False)), min_size=6, max_size=6),
+                min_size=1, max_size=6), st.randoms())
+def test_bold_cells_are_the_best_and_do_not_depend_on_row_order(values, rnd):
+    from vdrive_eval.report.tables import ABILITY_COLUMNS, Row, Table  # noqa: PLC0415
+
+    rows = [Row(f"m{i}", dict(zip([c.key for c in ABILITY_COLUMNS], v))) for i, v in enumerate(values)]
+    t = Table("t", "c", "l", ABILITY_COLUMNS, rows)
+    bold = {(r.label, c.key) for r in rows for c in t.columns if t.is_best(r, c)}
+    shuffled = rows[:]
+    rnd.shuffle(shuffled)
+    t2 = Table("t", "c", "l", ABILITY_COLUMNS, shuffled)
+    assert bold == {(r.label, c.key) for r in shuffled for c in t2.columns if t2.is_best(r, c)}
+    for c in t.columns:  # higher is better: a bold printed value is >= every printed value of its column
+        printed = [round(r.values[c.key], 2) for r in rows if r.values[c.key] is not None]
+        for r in rows:
+            if (r.label, c.key) in bold:
+                assert round(r.values[c.key], 2) == max(printed)
+        assert bool(printed) == any(k == c.key for _, k in bold)
