@@ -10,7 +10,12 @@
   :mod:`vdrive_eval.synth.vehicle` (``u`` at the keyframe and ``u_mean`` averaged over the next 0.5 s);
 - ``agents``: :class:`AgentTrack` boxes (nuScenes category, size [w, l, h], centre, yaw) per keyframe,
   with ``annotated`` False where the agent is not annotated (beyond 50 m of the ego, off its path, or
-  one keyframe deliberately dropped), so agents appear late, disappear and miss keyframes.
+  one keyframe deliberately dropped), so agents appear late, disappear and miss keyframes. An agent
+  whose box comes within 0.3 m of the ego box at an annotated keyframe is removed, so the
+  ground-truth ego never collides.
+
+Logs hold 4 consecutive scenes each and cycle through :data:`LOCATIONS`; each scene sits at its own
+place in its map (1.5 km apart), with a random heading.
 
 Behaviours (one per scene, cycling through :data:`BEHAVIOURS` within each split): ``straight``,
 ``curve``, ``turn_left`` / ``turn_right`` at an intersection, ``stop_lead`` (behind a lead car that
