@@ -12,6 +12,21 @@ from vdrive_eval.commands._common import gt_options, resolve_groundtruth
 KINDS = ("constant-velocity", "ego-mlp", "ground-truth")
 
 
+def _default_train_groundtruth():
+    """Ground truth of the train split of the default synthetic dataset (regenerated, deterministic)."""
+    import tempfile  # noqa: PLC0415
+
+    from vdrive_eval.io.groundtruth import groundtruth_from_dict  # noqa: PLC0415
+    from vdrive_eval.io.nuscenes import build_groundtruth  # noqa: PLC0415
+    from vdrive_eval.synth import default  # noqa: PLC0415
+
+    with tempfile.TemporaryDirectory(prefix="vdrive-default-") as tmp:
+        default.write_default_dataset(tmp)
+        raw = build_groundtruth(tmp, default.DEFAULT_VERSION, split="train", frame=default.DEFAULT_FRAME,
+                                decimals=default.DEFAULT_DECIMALS)
+    return groundtruth_from_dict(raw, "default synthetic dataset (train split)")
+
+
 @click.command()
 @click.argument("kind", type=click.Choice(KINDS))
 @gt_options
@@ -45,9 +60,7 @@ def baseline(kind, gt_path, dataroot, nusc_version, split, train_gt, seed, epoch
         if train_gt is not None:
             train = load_groundtruth(train_gt)
         else:
-            from vdrive_eval.synth.default import default_train_groundtruth  # noqa: PLC0415
-
-            train = default_train_groundtruth()
+            train = _default_train_groundtruth()
         model = baselines.EgoStatusMLP(seed=seed, epochs=epochs).fit(train)
         preds = model.predict(gt)
         preds["meta"]["trained_on"] = train.source
