@@ -111,12 +111,10 @@ def draw_bev(ax, d: BevData, r: int, small: bool = False) -> None:
     ax.plot(gx, gy, "-o", color="black", ms=2.5, lw=1.2, label="ground truth")
     px, py = _view(np.vstack([[0.0, 0.0], d.pred[r]]))
     ax.plot(px, py, "-o", color="tab:blue", ms=2.5, lw=1.2, label=d.method)
+    # frame the two trajectories (agents far away are cut off), at least 24 m across
     pts = np.vstack([[0.0, 0.0], gt.ego_future[r, valid, :2], d.pred[r]])
-    for m in agents:
-        fut = gt.agent_future[m][~np.isnan(gt.agent_future[m, :, 0]), :2]
-        pts = np.vstack([pts, fut]) if len(fut) else pts
     vx, vy = _view(pts[np.isfinite(pts).all(axis=1)])
-    half = max(8.0, (vx.max() - vx.min()) / 2 + 4.0, (vy.max() - vy.min()) / 2 + 4.0)
+    half = max(12.0, (vx.max() - vx.min()) / 2 + 8.0, (vy.max() - vy.min()) / 2 + 8.0)
     cx, cy = (vx.max() + vx.min()) / 2, (vy.max() + vy.min()) / 2
     ax.set_xlim(cx - half, cx + half)
     ax.set_ylim(cy - half, cy + half)
