@@ -95,7 +95,10 @@ def _get(raw: dict, key: str, typ: type | tuple, where: str, default: Any = ...)
 
 def load_spec(path: str | Path) -> Spec:
     """Read and validate an ablation spec (see the module docstring)."""
-    import tomllib  # noqa: PLC0415
+    try:
+        import tomllib  # noqa: PLC0415
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib  # noqa: PLC0415
 
     path = Path(path)
     if not path.exists():
