@@ -97,8 +97,11 @@ def load_spec(path: str | Path) -> Spec:
     """Read and validate an ablation spec (see the module docstring)."""
     try:
         import tomllib  # noqa: PLC0415
-    except ModuleNotFoundError:  # Python 3.10
-        import tomli as tomllib  # noqa: PLC0415
+    except ModuleNotFoundError:  # Python 3.10: the backport, if installed (core dependencies stay minimal)
+        try:
+            import tomli as tomllib  # noqa: PLC0415
+        except ModuleNotFoundError:
+            raise input_error("reading a TOML spec needs Python >= 3.11 or 'pip install tomli'", path) from None
 
     path = Path(path)
     if not path.exists():
