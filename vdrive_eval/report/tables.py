@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from vdrive_eval.errors import input_error
-from vdrive_eval.report.metrics_file import headline, protocol_label, require_same_protocol
+from vdrive_eval.report.metrics_file import headline, require_same_protocol
 from vdrive_eval.report.published import UNKNOWN, PublishedRow, bibtex, published_rows
 
 FORMATS = ("latex", "latex-fragment", "markdown", "csv", "html")
@@ -355,7 +355,3 @@ def render(tables: list[Table], fmt: str) -> str:
         return (f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>vdrive-eval tables</title>"
                 f"<style>{HTML_STYLE}</style></head><body>\n{body}</body></html>\n")
     raise ValueError(f"unknown format {fmt!r}; expected one of {FORMATS}")
-
-
-def protocol_of(methods: list[tuple[str, dict[str, Any]]]) -> str | None:
-    return protocol_label(methods[0][1]) if methods else None
