@@ -82,3 +82,19 @@ def test_inputs_not_mutated():
     a0, b0 = a.copy(), b.copy()
     boxes_intersect(a, b)
     assert (a == a0).all() and (b == b0).all()
+
+
+def test_any_collision_prefilter_equals_brute_force():
+    from vdrive_eval.metrics.collision import any_collision  # noqa: PLC0415
+
+    rng = np.random.default_rng(7)
+    n, t, k = 20, 6, 3000
+    ego = np.concatenate([rng.uniform(-10, 10, (n, t, 2)), rng.uniform(-3, 3, (n, t, 1)),
+                          np.full((n, t, 1), 4.084), np.full((n, t, 1), 1.85)], axis=-1)
+    boxes = np.column_stack([rng.uniform(-15, 15, (k, 2)), rng.uniform(-3, 3, k), rng.uniform(0.3, 8, (k, 2))])
+    s, st_ = rng.integers(0, n, k), rng.integers(0, t, k)
+    brute = np.zeros((n, t), dtype=bool)
+    for j in range(k):
+        brute[s[j], st_[j]] |= bool(boxes_intersect(ego[s[j], st_[j]], boxes[j]))
+    assert (any_collision(ego, boxes, s, st_) == brute).all()
+    assert 0 < brute.sum() < brute.size

@@ -29,7 +29,8 @@ def gt():
               help="Frame of every position: ego (x forward, y left) or lidar_top (x right, y forward).")
 @click.option("--decimals", type=click.IntRange(0, 12), default=6, show_default=True,
               help="Round positions, headings and ego status to this many decimals.")
-@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="Output JSON file.")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="Output file: JSON (the interchange form), or .npz for the compact form that loads ~15x faster.")
 def build(dataroot, version, split, frame, decimals, out):
     """Extract planning ground truth (ego future, command, agents) per keyframe sample.
 
@@ -41,12 +42,37 @@ def build(dataroot, version, split, frame, decimals, out):
     Example:
       vdrive-eval gt build --dataroot /data/nuscenes --version v1.0-mini --split mini_val --out gt.json
       vdrive-eval gt build --dataroot synth_data --split val --frame lidar_top --out gt_lidar.json
+      vdrive-eval gt build --dataroot /data/nuscenes --version v1.0-trainval --split val --out gt_val.npz
     """
     from vdrive_eval.io.nuscenes import build_groundtruth, write_groundtruth  # noqa: PLC0415
 
     result = build_groundtruth(dataroot, version, split=split, frame=frame, progress=True, decimals=decimals)
-    write_groundtruth(result, out)
+    if out.suffix == ".npz":
+        from vdrive_eval.io.groundtruth import groundtruth_from_dict, save_groundtruth_npz  # noqa: PLC0415
+
+        save_groundtruth_npz(groundtruth_from_dict(result, str(out)), out)
+    else:
+        write_groundtruth(result, out)
     n_agents = sum(len(s["agents"]) for s in result["samples"])
     n_scenes = len({s["scene"] for s in result["samples"]})
     click.echo(f"wrote {out}: {len(result['samples'])} samples from {n_scenes} scenes ({split}), "
                f"{n_agents} agent entries, frame {frame}")
+
+
+@gt.command("pack")
+@click.argument("src", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("dst", type=click.Path(dir_okay=False, path_type=Path))
+def pack(src, dst):
+    """Validate a ground-truth JSON file and write its compact .npz form (same content, faster to load).
+
+    \b
+    Example:
+      vdrive-eval gt pack gt_val.json gt_val.npz && vdrive-eval openloop preds.json --gt gt_val.npz
+    """
+    from vdrive_eval.io.groundtruth import load_groundtruth, save_groundtruth_npz  # noqa: PLC0415
+
+    if dst.suffix != ".npz":
+        raise click.UsageError(f"{dst}: the compact form is written as .npz")
+    gt_ = load_groundtruth(src)
+    save_groundtruth_npz(gt_, dst)
+    click.echo(f"wrote {dst}: {len(gt_)} samples, {len(gt_.agent_sample)} agents", err=True)

@@ -116,6 +116,10 @@ def any_collision(ego: np.ndarray, agent_boxes: np.ndarray, agent_sample: np.nda
     out = np.zeros(n * t, dtype=bool)
     if len(agent_boxes) == 0:
         return out.reshape(n, t)
-    hit = boxes_intersect(ego[agent_sample, agent_step], agent_boxes)
+    # boxes whose circumscribed circles are apart cannot intersect: test only the others exactly
+    e = ego[agent_sample, agent_step]
+    reach = 0.5 * (np.hypot(e[:, 3], e[:, 4]) + np.hypot(agent_boxes[:, 3], agent_boxes[:, 4])) + TOUCH_TOLERANCE_M
+    near = np.flatnonzero((e[:, 0] - agent_boxes[:, 0]) ** 2 + (e[:, 1] - agent_boxes[:, 1]) ** 2 <= reach ** 2)
+    hit = near[boxes_intersect(e[near], agent_boxes[near])]
     out[(agent_sample * t + agent_step)[hit]] = True
     return out.reshape(n, t)
