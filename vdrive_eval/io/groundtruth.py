@@ -359,7 +359,10 @@ def load_groundtruth(path: str | Path) -> GroundTruth:
 
 
 def default_groundtruth_path() -> Path:
-    """The embedded default ground truth (val split of the default synthetic dataset)."""
-    from importlib import resources  # noqa: PLC0415
+    """The embedded default ground truth (val split of the default synthetic dataset).
 
-    return Path(str(resources.files("vdrive_eval").joinpath("data", "default_gt.json")))
+    Defined next to the generator: :func:`vdrive_eval.synth.default.default_gt_path`.
+    """
+    from vdrive_eval.synth.default import default_gt_path  # noqa: PLC0415
+
+    return default_gt_path()
