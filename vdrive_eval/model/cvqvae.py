@@ -14,7 +14,9 @@ Model
     ``z_e`` [B, D, h, w]. Each cell takes its nearest code, ``k = argmin_k' ||z_e[i,j] - e_k'||^2``,
     ``z_q[i,j] = e_k``; the codes ``z_seg`` are those indices [B, h, w]. The decoder (upsampling
     convs) maps ``z_q`` to segmentation logits [B, C_seg, H, W]; it sees only the codes, so the
-    codes carry the scene.
+    codes carry the scene. The paper writes both ``Enc(I, c)`` (raw image, "Preliminary") and
+    ``z_seg = CVQ-VAE(I_seg, c)`` ("Reinforced Modality Alignment"): ``in_channels=3`` encodes the
+    RGB image, ``in_channels=2`` the segmentation itself.
 
 Loss (paper): ``L = L_recon + ||z_q - sg(z_e)||^2 + beta ||z_e - sg(z_q)||^2`` with
     ``L_recon`` the binary cross-entropy of the segmentation. Where we differ from the printed text:

@@ -59,7 +59,8 @@ Public API
     ``RewardConfig(alpha=2.0, beta=10.0, omega_h=1.0, omega_a=1.0, outside="ignore")``
     ``rule_reward(D [H,W] bool/0-1, traj_px [N,2], config) -> RuleReward``
     ``SceneSummary(ego_xy [T+1,2] m, dt_s, object_xy [T+1,A,2] m (NaN = absent), controls [T+1,3] | None)``
-    ``Rater`` protocol; ``DistanceContinuityRater().rate(summary) -> float in [0, 5]``
+    ``Rater`` protocol; ``DistanceContinuityRater().rate(summary) -> float in [0, 5]`` (``.risks(summary)``
+    gives its parts: proximity in the ego's heading frame, acceleration, jerk, control steps)
     ``rating_to_reward(rating) -> float in [0, 1]``; ``combined_reward(r_h, r_a, config) -> float``
 """
 
