@@ -13,7 +13,6 @@ from vdrive_eval.synth.camera import (
     CHANNEL,
     COMMANDS,
     _bicycle,
-    command_from_future,
     decode_png,
     encode_png,
     load_camera_index,
@@ -172,13 +171,21 @@ def test_png_codec_round_trip(tmp_path):
     assert np.array_equal(decode_png(path), rgb)
 
 
-@pytest.mark.parametrize("y, cmd", [(2.01, "left"), (2.0, "straight"), (-2.0, "straight"), (-2.01, "right")])
-def test_command_threshold_edges(y, cmd):
-    fut = np.zeros((6, 2))
-    fut[:, 0] = np.arange(1, 7)
-    fut[3, 1] = y  # last valid point is index 3
-    valid = np.array([True, True, True, True, False, False])
-    assert COMMANDS[command_from_future(fut, valid)] == cmd
+def test_futures_and_commands_match_the_open_loop_ground_truth(world):
+    """Cross-check against the independent table reader of the open-loop core."""
+    from vdrive_eval.io.nuscenes import build_groundtruth
+
+    root, _ = world
+    cw = load_camera_world(root, VERSION)
+    gt = {s["token"]: s for s in build_groundtruth(root, VERSION, frame="ego")["samples"]}
+    a = cw.arrays
+    for r in range(len(cw)):
+        g = gt[a["tokens"][r]]
+        fut = np.asarray(g["ego_future"], float)
+        valid = np.asarray(g["ego_future_valid"], bool)
+        assert np.array_equal(valid, a["future_valid"][r])
+        np.testing.assert_allclose(a["future_xy"][r][valid], fut[valid, :2], atol=1e-6)
+        assert COMMANDS[a["command"][r]] == g["command"]
 
 
 def test_missing_dataset_and_index_raise_input_error(tmp_path):

@@ -58,9 +58,8 @@ risky_objects       [N, H, W] bool           its agent pixels
 
 Conventions:
 
-* ``command`` follows the nuScenes planning convention used by the open-loop ground truth
-  (:class:`vdrive_eval.types.Command`): the lateral offset of the last valid future point,
-  > 2 m left, < -2 m right, else straight.
+* ``command`` is the open-loop ground truth's (:func:`vdrive_eval.io.nuscenes.build_groundtruth`,
+  the UniAD/VAD rule: lateral offset of the last valid future LIDAR_TOP origin, +-2 m).
 * Risky trajectories come from the sidecar's kinematic bicycle model
   (:mod:`vdrive_eval.synth.vehicle`), started at the sample's pose and speed and driven for T
   steps of 0.5 s (0.05 s substeps) under perturbed controls, so that trajectory and actions agree:
@@ -83,7 +82,7 @@ Public API
     ``render_camera(dataroot, version, height=96, width=192, camera=None, progress=None) -> CameraWorldInfo``
     ``load_camera_index(dataroot, version) -> dict`` (the JSON index, validated)
     ``load_camera_scene(dataroot, version, scene_name) -> dict[str, np.ndarray]`` (one npz)
-    ``command_from_future(future_xy [T, 2], valid [T]) -> int``
+    ``load_camera_world(dataroot, version, images=False) -> CameraWorld`` (all scenes concatenated)
     ``simulate_controls(speed_mps, controls [T, 3], params, step_s, substeps) -> (xy [T, 2], yaw [T])``
 """
 
@@ -116,7 +115,6 @@ CHANNEL = "CAM_FRONT"
 HORIZON_STEPS = 6
 STEP_S = 0.5
 SUBSTEPS = 10
-COMMAND_THRESHOLD_M = 2.0
 RISKY_KINDS = ("offroad_drift", "toward_agent", "late_brake")
 #: agents kept per sample in ``agents_xy`` (nearest first, those annotated at the sample).
 AGENTS_PER_SAMPLE = 32
@@ -162,19 +160,6 @@ def encode_png(rgb: np.ndarray) -> bytes:
 
     return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
             + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b""))
-
-
-def command_from_future(future_xy: np.ndarray, valid: np.ndarray) -> int:
-    """Index into ``COMMANDS`` (left, right, straight) from the last valid future point (+-2 m)."""
-    idx = np.flatnonzero(np.asarray(valid, dtype=bool))
-    if len(idx) == 0:
-        return COMMANDS.index("straight")
-    y = float(np.asarray(future_xy)[idx[-1], 1])
-    if y > COMMAND_THRESHOLD_M:
-        return COMMANDS.index("left")
-    if y < -COMMAND_THRESHOLD_M:
-        return COMMANDS.index("right")
-    return COMMANDS.index("straight")
 
 
 def _to_local(xy: np.ndarray, pose: np.ndarray) -> np.ndarray:
@@ -338,6 +323,10 @@ def render_camera(dataroot: str | os.PathLike, version: str, height: int = 96, w
     cam = camera or PinholeCamera.front(width=width, height=height)
     world = load_world(root, version)
     data = _Dataset(_load_tables(folder))
+    # the navigation command is the open-loop ground truth's (one definition for the whole toolkit)
+    from vdrive_eval.io.nuscenes import build_groundtruth
+
+    command_of = {s["token"]: COMMANDS.index(s["command"]) for s in build_groundtruth(root, version)["samples"]}
     params = _bicycle(world.ego_model)
     renderer = FrameRenderer(cam)
     T = HORIZON_STEPS
@@ -410,7 +399,7 @@ def render_camera(dataroot: str | os.PathLike, version: str, height: int = 96, w
             rframe = renderer.render(geom, view_pose, [b for _, b in data.boxes.get(view_tok, [])])
 
             for key, value in (("image_files", fname), ("seg", frame.seg), ("objects", frame.objects),
-                               ("command", command_from_future(fxy, valid)), ("future_xy", fxy),
+                               ("command", command_of[tok]), ("future_xy", fxy),
                                ("future_yaw", fyaw), ("future_valid", valid), ("future_u", u_mean[steps]),
                                ("agents_xy", _nearest_agents(agents_local)), ("risky_kind", kind),
                                ("risky_xy", rxy), ("risky_yaw", ryaw), ("risky_u", ru), ("risky_pose", view_pose),
@@ -451,7 +440,7 @@ def render_camera(dataroot: str | os.PathLike, version: str, height: int = 96, w
     index = {"format": CAMERA_FORMAT, "version": CAMERA_VERSION, "width": cam.width, "height": cam.height,
              "channel": CHANNEL, "calibrated_sensor": cam.to_calibrated_sensor(),
              "seg_channels": list(SEG_CHANNELS), "horizon_steps": T, "step_s": STEP_S,
-             "commands": list(COMMANDS), "command_threshold_m": COMMAND_THRESHOLD_M,
+             "commands": list(COMMANDS),
              "risky": {"kinds": list(RISKY_KINDS), "default_view_step": T, "view_distance_m": RISKY_VIEW_DISTANCE_M,
                        "substeps": SUBSTEPS, **RISKY_PARAMS},
              "scenes": scenes_index}
