@@ -185,3 +185,19 @@ def test_cli_errors_and_help(tmp_path):
     assert res.exit_code == 0 and "Example:" in res.output and "vdrive-eval rewards build" in res.output
     res = runner.invoke(main, ["rewards", "--help"])
     assert res.exit_code == 0 and "Example:" in res.output
+
+
+def test_cli_build_with_image_cvqvae(tmp_path, root):
+    torch = pytest.importorskip("torch")
+    from vdrive_eval.model.cvqvae import CVQVAE, CVQVAEConfig, save_cvqvae
+
+    torch.manual_seed(0)
+    model = CVQVAE(CVQVAEConfig(in_channels=3, hidden=8, code_dim=4, codebook_size=8, n_down=3)).eval()
+    save_cvqvae(tmp_path / "tok.pt", model)
+    res = CliRunner().invoke(main, ["rewards", "build", "--data", str(root), "--out", str(tmp_path / "rw"),
+                                    "--split", "val", "--cvqvae", str(tmp_path / "tok.pt")])
+    assert res.exit_code == 0, res.output
+    d = load_reward_dataset(tmp_path / "rw.json")
+    assert d.arrays["state_codes"].shape[1:] == (12, 24)
+    risky = d.arrays["source"] == "risky"
+    assert (d.arrays["next_codes"][risky] >= 0).all()
