@@ -135,3 +135,18 @@ def test_ablation_variants_train_and_predict(tmp_path, overrides):
         assert summary["stages"]["vla_finetune"].startswith(("disabled", "no risky"))
     preds = pipeline.predict_split(tmp_path / "run", random_model_data(6, seed=1))
     assert len(preds) == 6
+
+
+def test_reuse_from_copies_only_stages_with_unchanged_config(trained, tmp_path):
+    base = pipeline.load_config("tiny")
+    late = pipeline.load_config("tiny", {"refine": {"kind": "gru"}})
+    early = pipeline.load_config("tiny", {"pretrain": {"epochs": 1}})
+    assert pipeline.reusable_stages(base, late) == list(pipeline.STAGES[:5])
+    assert pipeline.reusable_stages(base, early) == ["tokenizer"]
+    summary = pipeline.train(late, random_model_data(48), tmp_path / "gru", device="cpu", progress=False,
+                             reuse_from=trained)
+    assert [summary["stages"][s] for s in pipeline.STAGES] == ["loaded"] * 5 + ["trained"]
+    assert (tmp_path / "gru" / "policy.pt").read_bytes() == (trained / "policy.pt").read_bytes()
+    with pytest.raises(Exception, match="other data"):
+        pipeline.train(late, random_model_data(40), tmp_path / "x", device="cpu", progress=False,
+                       reuse_from=trained)

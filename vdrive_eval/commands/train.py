@@ -14,8 +14,10 @@ import click
               help="Run folder: one checkpoint per stage, losses/<stage>.csv, config.json.")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True,
               help="auto = CUDA when available.")
+@click.option("--reuse-from", "reuse_from", type=click.Path(file_okay=False, exists=True), default=None,
+              help="Copy the stages of another run on the same data whose config is unchanged (ablations).")
 @click.option("--quiet", is_flag=True, default=False, help="No progress bars.")
-def train(config: str, data_dir: str, out_dir: str, device: str, quiet: bool) -> None:
+def train(config: str, data_dir: str, out_dir: str, device: str, reuse_from: str | None, quiet: bool) -> None:
     """Train every stage of VDRive in order, resuming at the first stage without a checkpoint.
 
     Stages: tokenizer (CVQ-VAE), VLA pre-training, preference fine-tuning (DPO), offline reward
@@ -25,12 +27,13 @@ def train(config: str, data_dir: str, out_dir: str, device: str, quiet: bool) ->
     \b
     Examples:
       vdrive-eval train --config tiny --data synth_cam --out runs/tiny
+      vdrive-eval train --config no_refine.json --data synth_cam --out runs/b --reuse-from runs/small
       torchrun --nproc_per_node 2 "$(which vdrive-eval)" train --data synth_cam --out runs/small
     """
     from vdrive_eval.model.pipeline import train_command  # noqa: PLC0415 (torch loads only here)
 
     summary = train_command(config, data_dir, out_dir, device=device, progress=not quiet,
-                            log=None if quiet else click.echo)
+                            log=None if quiet else click.echo, reuse_from=reuse_from)
     if not summary["is_main"]:
         return
     stages = ", ".join(f"{k} {v}" for k, v in summary["stages"].items())

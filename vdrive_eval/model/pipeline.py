@@ -67,6 +67,10 @@ from vdrive_eval.model.refine import make_refiner
 from vdrive_eval.model.vla import CompactVLA, TokenLayout, frozen_copy
 
 STAGES = ("tokenizer", "vla_pretrain", "vla_finetune", "reward_dataset", "policy", "refine")
+#: config sections each stage reads (a stage also depends on every earlier stage)
+STAGE_SECTIONS = {"tokenizer": ("seed", "data", "tokenizer"), "vla_pretrain": ("vla", "pretrain"),
+                  "vla_finetune": ("finetune",), "reward_dataset": ("rewards",), "policy": ("policy",),
+                  "refine": ("refine",)}
 CHECKPOINT_FORMAT = "vdrive-run-stage"
 NAMED_CONFIGS = ("small", "tiny")
 
@@ -689,9 +693,44 @@ def _build_models(cfg: dict, run: RunDir, image_shape, horizon: int, device, upt
     return models
 
 
+def reusable_stages(parent_cfg: dict, cfg: dict) -> list[str]:
+    """The leading stages whose config sections (and those of every earlier stage) are equal."""
+    out, sections = [], []
+    for stage in STAGES:
+        sections += STAGE_SECTIONS[stage]
+        if any(parent_cfg.get(k) != cfg.get(k) for k in sections):
+            break
+        out.append(stage)
+    return out
+
+
+def _reuse(parent: RunDir, run: RunDir, cfg: dict, data_info: dict) -> list[str]:
+    """Copy the checkpoints and loss CSVs of ``parent``'s reusable stages into ``run``."""
+    if not (parent.path / "config.json").exists():
+        raise input_error("is not a training run (no config.json)", parent.path)
+    if read_json(parent.path / "data.json") != data_info:
+        raise input_error("was trained on other data; its stages cannot be reused", parent.path)
+    copied = []
+    for stage in reusable_stages(parent.config(), cfg):
+        if not parent.has(stage):
+            break
+        if not run.has(stage):
+            write_bytes_atomic(run.checkpoint(stage), parent.checkpoint(stage).read_bytes())
+            csv_path = parent.path / "losses" / f"{stage}.csv"
+            if csv_path.exists():
+                write_text_atomic(run.path / "losses" / f"{stage}.csv", csv_path.read_text())
+        copied.append(stage)
+    return copied
+
+
 def train(cfg: dict, data: ModelData, run_dir: str | os.PathLike, device: str = "auto",
-          progress: bool = True, log: Callable[[str], None] | None = None) -> dict:
-    """Train (or resume) every stage of the pipeline on ``data``; returns a summary dict."""
+          progress: bool = True, log: Callable[[str], None] | None = None,
+          reuse_from: str | os.PathLike | None = None) -> dict:
+    """Train (or resume) every stage of the pipeline on ``data``; returns a summary dict.
+
+    ``reuse_from``: another run on the same data whose leading stages have the same config
+    (:func:`reusable_stages`) are copied instead of retrained (ablations that change a late stage).
+    """
     rt = Runtime(device)
     log = log if (log is not None and rt.is_main) else (lambda msg: None)
     run = RunDir(run_dir)
@@ -699,14 +738,16 @@ def train(cfg: dict, data: ModelData, run_dir: str | os.PathLike, device: str = 
         raise input_error("the training split has no samples")
     if cfg["data"]["max_train_samples"]:
         data = data.subset(np.arange(min(len(data), int(cfg["data"]["max_train_samples"]))))
+    data_info = {"image_shape": list(data.image_shape), "horizon": data.horizon, "train_samples": len(data),
+                 "data_dir": data.extras.get("data_dir")}
     if rt.is_main:
         run.path.mkdir(parents=True, exist_ok=True)
         run.claim(cfg)
+        write_json_atomic(run.path / "data.json", data_info)
+        if reuse_from is not None:
+            copied = _reuse(RunDir(reuse_from), run, cfg, data_info)
+            log(f"reused from {reuse_from}: {', '.join(copied) or 'nothing'}")
     rt.barrier()
-    if rt.is_main:
-        write_json_atomic(run.path / "data.json", {"image_shape": list(data.image_shape), "horizon": data.horizon,
-                                                   "train_samples": len(data),
-                                                   "data_dir": data.extras.get("data_dir")})
     models = Models(cfg)
     summary: dict[str, Any] = {"run_dir": str(run.path), "train_samples": len(data), "stages": {},
                                "is_main": rt.is_main, "world_size": rt.world}
@@ -805,11 +846,11 @@ def predictions_file(run_dir: str | os.PathLike, data: ModelData, device: str = 
 # ------------------------------------------------------------------------------ command entries
 
 def train_command(config: str, data_dir: str, out: str, device: str = "auto", progress: bool = True,
-                  log: Callable[[str], None] | None = None) -> dict:
+                  log: Callable[[str], None] | None = None, reuse_from: str | None = None) -> dict:
     """``vdrive-eval train``: load the config and the train split, train every stage into ``out``."""
     cfg = load_config(config)
     data = load_model_data(data_dir, "train")
-    summary = train(cfg, data, out, device=device, progress=progress, log=log)
+    summary = train(cfg, data, out, device=device, progress=progress, log=log, reuse_from=reuse_from)
     summary["config"] = cfg["name"]
     return summary
 
