@@ -19,7 +19,7 @@ Files written (``DIR`` = dataroot, ``V`` = version)::
 ``vdrive_camera.json``: ``{"format": "vdrive-eval/camera-world", "version": 1, "width", "height",
 "calibrated_sensor": {translation, rotation [w,x,y,z], camera_intrinsic}, "seg_channels":
 ["drivable", "lane_border"], "horizon_steps": T (6), "step_s": 0.5, "commands": ["left", "right",
-"straight"], "risky": {"kinds": [...], "default_view_step": T, "view_distance_m": 8, ...parameters}, "scenes": [{"token", "name",
+"straight"], "risky": {"kinds": [...], "default_view_step": T, "view_distance_m": 10, ...parameters}, "scenes": [{"token", "name",
 "split", "file", "n_samples"}]}``.
 
 Per-scene npz (N samples of the scene in order, T = 6 steps of 0.5 s, A agents, ego frame = the
@@ -66,17 +66,18 @@ Conventions:
 
   - ``offroad_drift``: the recorded ``u_mean`` plus a steering bias toward the nearer drivable edge,
     sized for ``drift_lat_accel_mps2`` of lateral acceleration (at least 3 m/s of speed);
-  - ``toward_agent``: pure pursuit onto the nearest agent ahead (3-40 m ahead, within 12 m
-    laterally), throttle at least 0.3, no brake;
+  - ``toward_agent``: pure pursuit onto the agent most in line ahead (6-40 m ahead, within 8 m
+    laterally, smallest ``hypot(x, 2 y)``), throttle at least 0.3, no brake;
   - ``late_brake``: the recorded steering, no brake and throttle at least 0.1 for the first
     ``late_brake_steps`` steps, then full brake (offered where the recorded controls brake).
 
   A sample offers ``offroad_drift`` always and the other two where they apply; the kind is the
   ``(sample index in scene) mod (number offered)``-th offered kind, so scenes mix kinds.
 * The risky frame is rendered at the pose of step ``risky_view_step``: T (the end, where the
-  consequence shows), or for ``toward_agent`` the first step within ``RISKY_VIEW_DISTANCE_M`` (8 m)
-  of the agent, before the camera would pass through it; the agents are those of the keyframe
-  that many samples later (the scene's last one at the end of a scene).
+  consequence shows), or for ``toward_agent`` the first step within ``RISKY_VIEW_DISTANCE_M`` (10 m)
+  of the agent while it is still more than 3 m ahead (else the closest such step), so that the
+  agent fills the view before the camera would pass through it; the agents are those of the
+  keyframe that many samples later (the scene's last one at the end of a scene).
 
 Public API
     ``render_camera(dataroot, version, height=96, width=192, camera=None, progress=None) -> CameraWorldInfo``
@@ -119,9 +120,11 @@ RISKY_KINDS = ("offroad_drift", "toward_agent", "late_brake")
 #: agents kept per sample in ``agents_xy`` (nearest first, those annotated at the sample).
 AGENTS_PER_SAMPLE = 32
 #: ``toward_agent`` frames are seen from the first step this close to the agent (m), so it fills the view.
-RISKY_VIEW_DISTANCE_M = 8.0
+RISKY_VIEW_DISTANCE_M = 10.0
+#: ... and still this far ahead of the ego's rear axle (m), so that it is in front of the camera.
+RISKY_VIEW_MIN_AHEAD_M = 3.0
 RISKY_PARAMS = {"drift_lat_accel_mps2": 2.5, "drift_min_speed_mps": 3.0, "pursuit_min_throttle": 0.3,
-                "agent_ahead_m": [3.0, 40.0], "agent_lateral_m": 12.0, "late_brake_steps": 4,
+                "agent_ahead_m": [6.0, 40.0], "agent_lateral_m": 8.0, "late_brake_steps": 4,
                 "late_brake_min_throttle": 0.1, "brake_threshold": 0.05}
 
 
@@ -386,14 +389,15 @@ def render_camera(dataroot: str | os.PathLike, version: str, height: int = 96, w
             target = None
             if ahead.any():
                 cand = np.flatnonzero(ahead)
-                target = int(cand[np.argmin(np.hypot(now[cand, 0], now[cand, 1]))])
+                # the agent most in line with the ego: lateral offsets count double
+                target = int(cand[np.argmin(np.hypot(now[cand, 0], 2.0 * now[cand, 1]))])
                 offered.append("toward_agent")
             if (u_mean[steps[:T], 2] > RISKY_PARAMS["brake_threshold"]).any():
                 offered.append("late_brake")
             kind = offered[k % len(offered)]
             kinds_count[kind] += 1
             rxy, ryaw, ru = _risky(kind, k, speed[k], u_mean[steps], agents_local, target, geom, pose, params)
-            view = _view_step(kind, rxy, agents_local, target)
+            view = _view_step(kind, rxy, ryaw, agents_local, target)
             view_pose = np.array([*ego_to_global(rxy[view - 1], pose), pose[2] + ryaw[view - 1]])
             view_tok = tokens[min(k + view, n - 1)]
             rframe = renderer.render(geom, view_pose, [b for _, b in data.boxes.get(view_tok, [])])
@@ -442,6 +446,7 @@ def render_camera(dataroot: str | os.PathLike, version: str, height: int = 96, w
              "seg_channels": list(SEG_CHANNELS), "horizon_steps": T, "step_s": STEP_S,
              "commands": list(COMMANDS),
              "risky": {"kinds": list(RISKY_KINDS), "default_view_step": T, "view_distance_m": RISKY_VIEW_DISTANCE_M,
+                       "view_min_ahead_m": RISKY_VIEW_MIN_AHEAD_M,
                        "substeps": SUBSTEPS, **RISKY_PARAMS},
              "scenes": scenes_index}
     write_json_atomic(folder / INDEX_NAME, index)
@@ -459,15 +464,21 @@ def _nearest_agents(agents_local: np.ndarray, n: int | None = None) -> np.ndarra
     return out
 
 
-def _view_step(kind: str, rxy: np.ndarray, agents_local: np.ndarray, target: int | None) -> int:
+def _view_step(kind: str, rxy: np.ndarray, ryaw: np.ndarray, agents_local: np.ndarray, target: int | None) -> int:
     """Step (1..T) whose pose the risky frame is seen from (module docstring)."""
     T = len(rxy)
     if kind != "toward_agent" or target is None:
         return T
-    track = agents_local[1:, target]
-    dist = np.hypot(track[:, 0] - rxy[:, 0], track[:, 1] - rxy[:, 1])
-    close = np.flatnonzero(dist < RISKY_VIEW_DISTANCE_M)
-    return int(close[0]) + 1 if len(close) else T
+    d = agents_local[1:, target] - rxy                      # [T, 2] agent relative to the risky ego
+    lon = np.cos(ryaw) * d[:, 0] + np.sin(ryaw) * d[:, 1]    # along the risky ego's heading
+    dist = np.hypot(d[:, 0], d[:, 1])
+    in_front = lon > RISKY_VIEW_MIN_AHEAD_M                 # NaN (not annotated) compares False
+    close = np.flatnonzero(in_front & (dist < RISKY_VIEW_DISTANCE_M))
+    if len(close):
+        return int(close[0]) + 1
+    if in_front.any():
+        return int(np.flatnonzero(in_front)[np.argmin(dist[in_front])]) + 1
+    return T
 
 
 def _lidar_ego_pose_token(data: _Dataset, sample_token: str) -> str:
