@@ -13,7 +13,8 @@ Sources of state-action pairs (``source``):
 * ``vla`` (part 2): pairs a fine-tuned VLA predicted for sample k, from a :class:`PairSource`
   (``extra_sources=``) or a file given to ``vdrive-eval rewards build --vla-pairs`` (an npz with
   ``sample_token`` [M] str, ``action`` [M, 3], ``trajectory`` [M, T, 2], optionally
-  ``trajectory_valid`` [M, T] bool and ``next_codes`` [M, h, w]); s' = sample k+1.
+  ``trajectory_valid`` [M, T] bool and ``next_codes`` [M, h, w]); s' = sample k+1. The rater sees
+  the action held over the horizon as the controls (a VLA predicts one control per sample).
 
 Reward of every pair (:mod:`vdrive_eval.model.rewards`): ``R_h`` from the drivable mask of s and the
 trajectory projected through the camera (valid points only), ``R_a = 1 - rating / 5`` from the
