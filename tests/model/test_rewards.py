@@ -271,3 +271,14 @@ def test_summary_validation():
         SceneSummary(straight(), 0.5, np.zeros((3, 1, 2)))
     with pytest.raises(InputError, match="dt_s"):
         SceneSummary(straight(), 0.0, np.zeros((7, 0, 2)))
+
+
+def test_reward_modules_do_not_import_torch():
+    import subprocess
+    import sys
+
+    code = ("import sys, vdrive_eval.model.rewards, vdrive_eval.model.reward_data, "
+            "vdrive_eval.model.camera_model, vdrive_eval.synth.camera, vdrive_eval.commands.rewards; "
+            "print('torch' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
