@@ -10,6 +10,9 @@ import click
 from vdrive_eval.io.groundtruth import GroundTruth
 
 
+DEFAULT_GT_LABEL = "embedded default (vdrive_eval/data/default_gt.json)"
+
+
 def gt_options(func: Callable) -> Callable:
     """``--gt FILE`` or ``--dataroot DIR --version V --split S``; default: the embedded data."""
     func = click.option("--split", default="val", show_default=True,
@@ -36,7 +39,10 @@ def resolve_groundtruth(gt_path: Path | None, dataroot: Path | None, nusc_versio
 
         raw = build_groundtruth(dataroot, nusc_version, split=split, frame="ego", progress=True)
         return groundtruth_from_dict(raw, f"{dataroot}/{nusc_version} ({split})")
-    return load_groundtruth(default_groundtruth_path())
+    from dataclasses import replace  # noqa: PLC0415
+
+    # a label rather than the install path, so that outputs do not depend on where the package lives
+    return replace(load_groundtruth(default_groundtruth_path()), source=DEFAULT_GT_LABEL)
 
 
 def emit(text: str, out: Path | None) -> None:
