@@ -161,3 +161,14 @@ def test_every_command_has_help_with_example():
         r = CliRunner().invoke(main, [name, "--help"])
         assert r.exit_code == 0, (name, r.output)
         assert "vdrive-eval" in r.output and "xample" in r.output, name
+
+
+def test_ground_truth_horizon_differs_from_protocol(tmp_path):
+    fut8 = straight_future() + [[17.5, 0.0, 0.0], [20.0, 0.0, 0.0]]
+    gt = groundtruth([sample(TOK, fut8)])
+    gt["horizon"] = 8
+    gp = _bad(tmp_path, "gt8.json", gt)
+    pp = _bad(tmp_path, "p8.json", predictions({TOK: [r[:2] for r in fut8]}))
+    r = CliRunner().invoke(main, ["openloop", str(pp), "--gt", str(gp)])
+    assert r.exit_code == 2
+    assert f"{gp}: field 'horizon': horizon is 8, protocol 'vdrive' needs 6" in r.output
