@@ -46,8 +46,36 @@ def test_encode_decode_round_trip_within_half_a_bin():
     out = LAYOUT.decode(logits)
     assert torch.equal(out.codes, codes) and torch.equal(out.command, command)
     assert (out.action - action).abs().max() <= 0.5 * 2 / 10 + 1e-6
-    assert (out.trajectory[..., 0] - traj[..., 0].clamp(0, 20)).abs().max() <= 0.5 * 20 / 40 + 1e-5
-    assert (out.trajectory[..., 1] - traj[..., 1].clamp(-5, 5)).abs().max() <= 0.5 * 10 / 40 + 1e-5
+    ranges = LAYOUT.value_ranges()[3:]
+    for t in range(6):
+        for k in range(2):
+            lo, hi = ranges[2 * t + k]
+            err = (out.trajectory[:, t, k] - traj[:, t, k].clamp(lo, hi)).abs().max()
+            assert err <= 0.5 * (hi - lo) / 40 + 1e-5
+
+
+def test_waypoint_ranges_grow_with_the_step():
+    ranges = LAYOUT.value_ranges()[3:]
+    assert ranges[0] == pytest.approx((0.0, 20.0 / 6)) and ranges[1] == pytest.approx((-5.0 / 6, 5.0 / 6))
+    assert ranges[-2] == (0.0, 20.0) and ranges[-1] == (-5.0, 5.0)
+
+
+def test_soft_targets_are_distributions_peaked_at_the_token():
+    tokens = LAYOUT.encode(*_targets())
+    soft = LAYOUT.soft_targets(tokens, sigma_bins=1.5)
+    assert torch.allclose(soft.sum(-1), torch.ones(6, LAYOUT.length))
+    assert torch.equal(soft.argmax(-1), tokens)
+    assert torch.equal(soft[:, :4], LAYOUT.soft_targets(tokens, 0.0)[:, :4])  # codes stay one-hot
+    assert not (soft * ~LAYOUT.allowed_mask()).any()  # no mass outside a slot's range
+
+
+def test_decode_window_ignores_far_mass():
+    # slot 'steer' (11 bins over [-1, 1]): 60% on bin 8 (0.6), 40% on bin 0 (-1) far away
+    logits = torch.full((1, LAYOUT.length, LAYOUT.vocab_size), -1e9)
+    start = LAYOUT.slots()[4][0]
+    logits[0, 4, start + 8] = 0.0
+    logits[0, 4, start] = float(torch.log(torch.tensor(0.4 / 0.6)))
+    assert LAYOUT.decode(logits).action[0, 0].item() == pytest.approx(0.6, abs=1e-5)
 
 
 def test_binning_hand_values():

@@ -15,7 +15,7 @@ to the box and no noise at the last step; given a ``torch.Generator`` it is dete
 
 Critic: twin ``Q_1, Q_2(s, a)`` with Polyak-averaged target copies, trained by TD on the offline
 dataset ``D = {(s, a, R, s', done)}``: ``y = R + gamma (1 - done) min(Q_1', Q_2')(s', a')`` with
-``a'`` sampled from an EMA copy of the actor. Actor loss (Diffusion-QL, Wang et al. 2023):
+``a'`` sampled from an EMA copy of the actor (a plain copy for the first ``ema_start`` steps). Actor loss (Diffusion-QL, Wang et al. 2023):
 ``L_pi = L_diffusion - omega_Q * Q_1(s, a~pi) / mean|Q_2(s, a~pi)|`` (normaliser detached, a fair
 coin swaps the two critics), with gradients through the whole reverse chain.
 
@@ -172,6 +172,7 @@ class QLConfig:
     gamma: float = 0.99
     tau: float = 0.005
     ema_decay: float = 0.995
+    ema_start: int = 1000
     omega_q: float = 1.0
     lr: float = 3e-4
     grad_clip: float = 5.0
@@ -187,6 +188,7 @@ class DiffusionQL(nn.Module):
         self.critic = TwinCritic(n_codes, codebook_size, cfg.hidden, cfg.d_state)
         self.actor_ema = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.register_buffer("step", torch.zeros((), dtype=torch.long))
 
     def optimizers(self) -> tuple[torch.optim.Optimizer, torch.optim.Optimizer]:
         return (torch.optim.Adam(self.actor.parameters(), lr=self.cfg.lr),
@@ -240,7 +242,9 @@ class DiffusionQL(nn.Module):
         opt_actor.step()
         self.critic.requires_grad_(True)
         polyak(self.critic_target, self.critic, self.cfg.tau)
-        polyak(self.actor_ema, self.actor, 1 - self.cfg.ema_decay)
+        # as in Diffusion-QL, the EMA actor follows the actor exactly for the first ema_start steps
+        polyak(self.actor_ema, self.actor, 1.0 if int(self.step) < self.cfg.ema_start else 1 - self.cfg.ema_decay)
+        self.step += 1
         return {"critic": c_loss.item(), "actor": a_loss.item(), "diffusion": bc.item(), "q": q_loss.item()}
 
     @torch.no_grad()

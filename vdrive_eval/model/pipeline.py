@@ -82,13 +82,14 @@ DEFAULTS: dict[str, Any] = {
     "tokenizer": {"image_downsample": 2, "steps": 300, "batch_size": 16, "lr": 2e-3,
                   "model": {"hidden": 32, "code_dim": 16, "codebook_size": 64, "n_down": 3, "beta": 0.25}},
     "vla": {"ego_status": False, "image_downsample": 2, "patch": 8, "d_model": 64, "layers": 2, "heads": 4, "dropout": 0.0,
-            "action_bins": 21, "waypoint_bins": 193, "x_range_m": [-2.0, 46.0], "y_range_m": [-24.0, 24.0]},
-    "pretrain": {"epochs": 20, "batch_size": 32, "lr": 1e-3, "weight_decay": 0.01},
+            "action_bins": 21, "waypoint_bins": 193, "x_range_m": [-2.0, 46.0], "y_range_m": [-24.0, 24.0],
+            "scale_with_step": True, "decode_window": 3},
+    "pretrain": {"epochs": 20, "batch_size": 32, "lr": 1e-3, "weight_decay": 0.01, "label_sigma_bins": 1.5},
     "finetune": {"enabled": True, "epochs": 3, "batch_size": 32, "lr": 1e-4, "beta": 0.1, "sft_weight": 1.0},
     "rewards": {"vla_pairs": True},
     "policy": {"iterations": 1000, "batch_size": 64,
                "model": {"steps": 5, "hidden": 128, "d_state": 128, "gamma": 0.99, "tau": 0.005,
-                         "ema_decay": 0.995, "omega_q": 1.0, "lr": 3e-4, "grad_clip": 5.0}},
+                         "ema_decay": 0.995, "ema_start": 1000, "omega_q": 1.0, "lr": 3e-4, "grad_clip": 5.0}},
     "refine": {"kind": "transformer", "epochs": 30, "batch_size": 64, "lr": 1e-3,
                "model": {"d_traj": 32, "d_action": 32, "layers": 2, "heads": 4}},
 }
@@ -311,7 +312,8 @@ def _downsample(image: torch.Tensor, factor: int) -> torch.Tensor:
 def _layout(cfg: dict, n_codes: int, codebook_size: int, horizon: int) -> TokenLayout:
     v = cfg["vla"]
     return TokenLayout(n_codes, codebook_size, horizon, v["action_bins"], v["waypoint_bins"],
-                       tuple(v["x_range_m"]), tuple(v["y_range_m"]))
+                       tuple(v["x_range_m"]), tuple(v["y_range_m"]), bool(v["scale_with_step"]),
+                       int(v["decode_window"]))
 
 
 def _tokenizer_config(cfg: dict, data: ModelData) -> cvqvae.CVQVAEConfig:
@@ -483,14 +485,16 @@ def _stage_vla_pretrain(cfg, data, rt, run, progress, models: Models, seed):
         rt.set_epoch(loader, epoch)
         for idx in loader:
             idx = idx.to(device)
-            logp = model(*select(idx)).log_softmax(-1)
-            loss = -logp.gather(-1, chosen[idx][..., None]).mean()
+            logp = model(*select(idx)).log_softmax(-1).masked_fill(~vla.allowed, 0.0)
+            target = vla.layout.soft_targets(chosen[idx], pcfg["label_sigma_bins"])
+            loss = -(target * logp).sum(-1).mean()
             opt.zero_grad()
             loss.backward()
             nn.utils.clip_grad_norm_(vla.parameters(), 1.0)
             opt.step()
             sched.step()
-            rows.append({"step": step, "epoch": epoch, "token_nll": loss.item()})
+            rows.append({"step": step, "epoch": epoch, "token_ce": loss.item(),
+                         "token_nll": -logp.gather(-1, chosen[idx][..., None]).mean().item()})
             bar.step(loss.item())
             step += 1
     vla.eval()

@@ -23,8 +23,10 @@ for the previous action, one for the previous command, and L learned query token
 logits are restricted to its own id range. Its likelihood is the sum of the L token log-probs
 (tokens are decoded in parallel, so they are conditionally independent given the input; a large
 autoregressive VLA would sum the same per-token terms). ``predict`` decodes codes and the command by
-argmax and continuous values (actions, waypoints) by the expectation over their bin centres,
-which is finer than the bin width.
+argmax and continuous values (actions, waypoints) by the expectation over the bin centres within
+``decode_window`` bins of the most likely one (finer than a bin, and not pulled toward the middle of
+the range by a spread distribution). Pre-training may use Gaussian soft targets over neighbouring
+bins (:meth:`TokenLayout.soft_targets`), which tell the model that nearby bins are nearly right.
 """
 
 from __future__ import annotations
@@ -77,6 +79,8 @@ class TokenLayout:
     waypoint_bins: int = 193
     x_range_m: tuple[float, float] = (-2.0, 46.0)
     y_range_m: tuple[float, float] = (-24.0, 24.0)
+    scale_with_step: bool = True
+    decode_window: int = 3
 
     @property
     def length(self) -> int:
@@ -97,8 +101,38 @@ class TokenLayout:
         return self.codebook_size + 3 * self.action_bins + 3 + 2 * self.waypoint_bins
 
     def value_ranges(self) -> list[tuple[float, float]]:
-        """(low, high) of the continuous slots, in slot order after the command."""
-        return [(-1.0, 1.0), (0.0, 1.0), (0.0, 1.0)] + [self.x_range_m, self.y_range_m] * self.horizon
+        """(low, high) of the continuous slots: steer, throttle, brake, then x_t, y_t per step.
+
+        With ``scale_with_step`` the waypoint ranges of step t (1..T) are ``t / T`` times the
+        configured ones (the range at the horizon), so near waypoints get finer bins.
+        """
+        out = [(-1.0, 1.0), (0.0, 1.0), (0.0, 1.0)]
+        for t in range(1, self.horizon + 1):
+            f = t / self.horizon if self.scale_with_step else 1.0
+            out += [(self.x_range_m[0] * f, self.x_range_m[1] * f), (self.y_range_m[0] * f, self.y_range_m[1] * f)]
+        return out
+
+    def continuous_slots(self) -> list[int]:
+        """Slot indices of the binned values, in :meth:`value_ranges` order."""
+        n = self.n_codes
+        return list(range(n, n + 3)) + list(range(n + 4, self.length))
+
+    def soft_targets(self, tokens: torch.Tensor, sigma_bins: float) -> torch.Tensor:
+        """Target distributions [B, L, V]: one-hot for codes and the command, a Gaussian of width
+        ``sigma_bins`` over the neighbouring bins for binned values (0 = one-hot everywhere)."""
+        b = tokens.shape[0]
+        target = torch.zeros(b, self.length, self.vocab_size, device=tokens.device)
+        target.scatter_(-1, tokens[..., None], 1.0)
+        if sigma_bins <= 0:
+            return target
+        slots = self.slots()
+        for slot in self.continuous_slots():
+            start, size = slots[slot]
+            centre = (tokens[:, slot] - start).float()[:, None]
+            w = torch.exp(-0.5 * ((torch.arange(size, device=tokens.device)[None] - centre) / sigma_bins) ** 2)
+            target[:, slot] = 0.0
+            target[:, slot, start:start + size] = w / w.sum(-1, keepdim=True)
+        return target
 
     def encode(self, codes: torch.Tensor, action: torch.Tensor, command: torch.Tensor,
                trajectory: torch.Tensor) -> torch.Tensor:
@@ -135,10 +169,14 @@ class TokenLayout:
         cstart = slots[n + 3][0]
         command = logits[:, n + 3, cstart:cstart + 3].argmax(-1)
         values = []
-        cont_slots = list(range(n, n + 3)) + list(range(n + 4, self.length))
-        for j, (slot, (lo, hi)) in enumerate(zip(cont_slots, self.value_ranges())):
+        for slot, (lo, hi) in zip(self.continuous_slots(), self.value_ranges()):
             start, size = slots[slot]
             p = logits[:, slot, start:start + size].softmax(-1)
+            if self.decode_window >= 0:  # expectation over the bins near the mode, not the whole range
+                idx = torch.arange(size, device=logits.device)[None]
+                near = (idx - p.argmax(-1, keepdim=True)).abs() <= self.decode_window
+                p = p * near
+                p = p / p.sum(-1, keepdim=True)
             centres = torch.linspace(lo, hi, size, device=logits.device)
             values.append(p @ centres)
         vals = torch.stack(values, dim=1)
