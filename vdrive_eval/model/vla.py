@@ -19,8 +19,9 @@ steer / throttle / brake bins, the command (left, right, straight as in
 Bins are uniform with centres at both range ends; values outside a range clip to its end bin.
 
 The built-in :class:`CompactVLA` is a bidirectional transformer over image patch tokens, one token
-for the previous action, one for the previous command, and L learned query tokens; slot ``l``'s
-logits are restricted to its own id range. Its likelihood is the sum of the L token log-probs
+for the previous action, one for the previous command, and L learned query tokens (each also given
+an MLP embedding of the previous action and command, a short path from them to every slot); slot
+``l``'s logits are restricted to its own id range. Its likelihood is the sum of the L token log-probs
 (tokens are decoded in parallel, so they are conditionally independent given the input; a large
 autoregressive VLA would sum the same per-token terms). ``predict`` decodes codes and the command by
 argmax and continuous values (actions, waypoints) by the expectation over the bin centres within
@@ -203,6 +204,8 @@ class CompactVLA(nn.Module):
         # optional extension beyond the paper's inputs: one token for the ego status (speed, ...)
         self.ego_status_dim = ego_status_dim
         self.status_in = nn.Linear(ego_status_dim, d_model) if ego_status_dim else None
+        # every output query also receives the ego inputs directly (a short path from them to each slot)
+        self.query_cond = nn.Sequential(nn.Linear(6 + ego_status_dim, d_model), nn.GELU(), nn.Linear(d_model, d_model))
         self.queries = nn.Parameter(torch.randn(layout.length, d_model) * 0.02)
         layer = nn.TransformerEncoderLayer(d_model, heads, 4 * d_model, dropout, batch_first=True,
                                            norm_first=True)
@@ -226,7 +229,9 @@ class CompactVLA(nn.Module):
                 raise ValueError("this VLA was built with an ego-status input; pass ego_status")
             ego_tokens.append(self.status_in(ego_status))
         ego = torch.stack(ego_tokens, dim=1)
-        x = torch.cat([patches, ego, self.queries.expand(b, -1, -1)], dim=1)
+        cond_in = [prev_action, prev_command.float()] + ([ego_status] if self.status_in is not None else [])
+        queries = self.queries + self.query_cond(torch.cat(cond_in, dim=-1))[:, None]
+        x = torch.cat([patches, ego, queries], dim=1)
         h = self.norm(self.encoder(x)[:, -self.layout.length:])
         return self.head(h).masked_fill(~self.allowed, float("-inf"))
 
