@@ -31,18 +31,8 @@ def ablation(spec, reports_dir, gt_path):
         from vdrive_eval.io.groundtruth import load_groundtruth  # noqa: PLC0415
 
         gt = load_groundtruth(gt_path)
-    from rich.console import Console  # noqa: PLC0415
+    from vdrive_eval.progress import progress_bar  # noqa: PLC0415
 
-    console = Console(stderr=True)
-    if console.is_terminal:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn  # noqa: PLC0415
-
-        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                      console=console, transient=True) as bar:
-            task = bar.add_task("ablation", total=None)
-            out = write_report(s, reports_dir, gt=gt,
-                               progress=lambda done, total, what: bar.update(task, completed=done, total=total,
-                                                                             description=what))
-    else:
-        out = write_report(s, reports_dir, gt=gt)
+    with progress_bar("ablation") as progress:
+        out = write_report(s, reports_dir, gt=gt, progress=progress)
     click.echo(f"wrote {out}/report.md, report.html, tables.tex, results.json, figures/", err=True)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import sys
 
 import click
@@ -11,29 +10,6 @@ from vdrive_eval.closedloop.abilities import ABILITY_MODES, DEFAULT_ABILITY_MODE
 from vdrive_eval.closedloop.evaluate import PER_ROUTE_COLUMNS, load_closedloop, per_route_rows, summarize_closedloop
 from vdrive_eval.closedloop.render import OUTPUT_FORMATS, per_route_format, render, render_rows
 from vdrive_eval.io.files import write_text_atomic
-
-
-@contextlib.contextmanager
-def _progress_bar():
-    """Yield a progress(done, total, what) callback drawing a rich bar on stderr (a no-op off a terminal)."""
-    from rich.console import Console
-
-    console = Console(stderr=True)
-    if not console.is_terminal:
-        yield None
-        return
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=console, transient=True) as bar:
-        current: list[int] = []
-
-        def update(done: int, total: int, what: str) -> None:
-            if done == 1 or not current:  # a new stage (result files, then metric_info files) starts at 1
-                current[:] = [bar.add_task("reading", total=total)]
-            bar.update(current[0], completed=done, description=f"reading ...{what[-40:]}")
-
-        yield update
 
 
 @click.command(name="closedloop")
@@ -79,7 +55,9 @@ def closedloop(results, routes, n_routes, ability_mode, metric_dir, junction_thr
       vdrive-eval closedloop dev10/ --routes drivetransformer_bench2drive_dev10.xml \\
           --junction-thresholds junction_dev10.json --metric-dir eval_dev10/
     """
-    with _progress_bar() as progress:
+    from vdrive_eval.progress import progress_bar  # noqa: PLC0415
+
+    with progress_bar("reading") as progress:
         run = load_closedloop(results, routes=routes, n_routes=n_routes, skip_bad_records=skip_bad_records,
                               method=method, progress=progress)
         result = summarize_closedloop(run, ability_mode=ability_mode, metric_dir=metric_dir,

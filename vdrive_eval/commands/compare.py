@@ -42,7 +42,7 @@ def compare(pred_a, pred_b, gt_path, dataroot, nusc_version, split, protocol, n_
     from vdrive_eval.config import load_protocol  # noqa: PLC0415
     from vdrive_eval.io.predictions import load_predictions  # noqa: PLC0415
     from vdrive_eval.report.compare import compare as run_compare, render_comparison  # noqa: PLC0415
-    from vdrive_eval.report.progress import progress_bar  # noqa: PLC0415
+    from vdrive_eval.progress import progress_bar  # noqa: PLC0415
 
     proto = load_protocol(protocol)
     gt = resolve_groundtruth(gt_path, dataroot, nusc_version, split)
