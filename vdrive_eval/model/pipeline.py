@@ -14,7 +14,7 @@ config; resuming with a different config is refused.
    command).
 3. ``vla_finetune``: preference fine-tuning, DPO (:mod:`vdrive_eval.model.dpo`) of chosen (annotated
    safe) versus rejected (risky counterfactual: its codes, actions, trajectory) against a frozen copy
-   of the pre-trained VLA, plus ``sft_weight`` times the chosen tokens' cross-entropy. Skipped (the
+   of the pre-trained VLA, plus ``sft_weight`` times the pre-training token loss of the chosen output. Skipped (the
    pre-trained weights are kept) when ``finetune.enabled`` is false or there are no risky scenes.
 4. ``reward_dataset``: the offline dataset ``D = {(s, a, R, s', done)}`` of annotated, risky and
    VLA-predicted state-action pairs, rewards from :func:`vdrive_eval.model.data.reward_fn_for`.
@@ -523,7 +523,7 @@ def _stage_vla_finetune(cfg, data, rt, run, progress, models: Models, seed):
         for j in loader:
             idx = usable_t[j.to(device)]
             inputs = select(idx)
-            logp = model(*inputs).log_softmax(-1)
+            logp = model(*inputs).log_softmax(-1).masked_fill(~vla.allowed, 0.0)
             lp_c = logp.gather(-1, chosen[idx][..., None]).squeeze(-1)
             lp_r = logp.gather(-1, rejected[idx][..., None]).squeeze(-1)
             with torch.no_grad():
@@ -531,7 +531,8 @@ def _stage_vla_finetune(cfg, data, rt, run, progress, models: Models, seed):
                 ref_c = ref_logp.gather(-1, chosen[idx][..., None]).squeeze(-1).sum(-1)
                 ref_r = ref_logp.gather(-1, rejected[idx][..., None]).squeeze(-1).sum(-1)
             out = dpo_loss(lp_c.sum(-1), lp_r.sum(-1), ref_c, ref_r, fcfg["beta"])
-            sft = -lp_c.mean()
+            # the pre-training token loss on the chosen output keeps its likelihood from drifting
+            sft = -(vla.layout.soft_targets(chosen[idx], cfg["pretrain"]["label_sigma_bins"]) * logp).sum(-1).mean()
             loss = out.loss + fcfg["sft_weight"] * sft
             opt.zero_grad()
             loss.backward()
