@@ -227,12 +227,17 @@ class Runtime:
 
 
 def _progress(enabled: bool):
-    if not enabled:
+    """One rich bar per stage with its latest loss, on stderr, like :mod:`vdrive_eval.progress` (nothing
+    off a terminal); unlike that single bar, finished stages stay on screen with their last loss."""
+    from rich.console import Console
+
+    console = Console(stderr=True)
+    if not enabled or not console.is_terminal:
         return nullcontext(None)
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                    TextColumn("{task.fields[loss]}"), TimeElapsedColumn())
+                    TextColumn("{task.fields[loss]}"), TimeElapsedColumn(), console=console)
 
 
 class _Bar:
