@@ -17,8 +17,12 @@ Usage::
     python benchmarks/model_vs_baselines.py --work /tmp/vdrive-bench [--data DIR] [--config small]
         [--device auto] [--variants all|main] [--out reports/model/model_vs_baselines.md]
 
-Writes ``OUT`` (markdown) and ``OUT`` with ``.json`` (every summary), and prints the table. Training
-time on CPU: about one ``small`` run for the main row plus the changed stages of each variant.
+Writes ``OUT`` (markdown) and ``OUT`` with ``.json`` (every summary), and prints the table; the val
+predictions of every VDRive row go to ``--predictions-dir`` with an ablation spec
+``reports/model_ablation.toml`` (one axis per ablation, the main run proposed), so that
+``vdrive-eval ablation reports/model_ablation.toml`` adds bootstrap intervals and paired tests.
+Training time on CPU: about one ``small`` run for the main row plus the changed stages of each
+variant; runs in ``--work`` are resumed, so a second call only predicts and scores.
 """
 
 from __future__ import annotations
@@ -33,17 +37,42 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 
-def variants(main_cfg: dict) -> list[tuple[str, dict]]:
-    """(row name, config overrides) of every ablation, relative to the main config."""
+def variants(main_cfg: dict) -> list[tuple[str, str, str, dict]]:
+    """(axis, main label on that axis, row name, config overrides) of every ablation."""
     ego = main_cfg["vla"]["ego_status"]
-    out = [(f"refinement: {k}", {"refine": {"kind": k}}) for k in ("lstm", "gru", "none")
-           if k != main_cfg["refine"]["kind"]]
-    out += [("without risky counterfactual scenes", {"data": {"use_risky": False}}),
-            ("without preference fine-tuning", {"finetune": {"enabled": False}}),
-            ("omega_Q = 0 (no critic term)", {"policy": {"model": {"omega_q": 0.0}}}),
-            ("VLA without ego status (paper inputs)" if ego else "VLA with ego status (extension)",
+    kind = main_cfg["refine"]["kind"]
+    out = [("refinement", kind, f"refinement: {k}", {"refine": {"kind": k}})
+           for k in ("transformer", "lstm", "gru", "none") if k != kind]
+    out += [("risky scenes", "with", "without risky counterfactual scenes", {"data": {"use_risky": False}}),
+            ("preference fine-tuning", "with", "without preference fine-tuning", {"finetune": {"enabled": False}}),
+            ("critic weight", f"omega_Q = {main_cfg['policy']['model']['omega_q']:g}", "omega_Q = 0 (no critic term)",
+             {"policy": {"model": {"omega_q": 0.0}}}),
+            ("VLA inputs", "with ego status" if ego else "paper inputs",
+             "VLA without ego status (paper inputs)" if ego else "VLA with ego status (extension)",
              {"vla": {"ego_status": not ego}})]
     return out
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in text.lower()).strip("_")
+
+
+def ablation_spec(main_file: str, rows: list[tuple[str, str, str, str]], protocol: str, gt_file: str | None) -> str:
+    """TOML for ``vdrive-eval ablation``: one axis per ablation, paths relative to reports/."""
+    lines = ["# Written by benchmarks/model_vs_baselines.py; regenerate the report with",
+             "#   vdrive-eval ablation reports/model_ablation.toml", 'name = "model_ablation"',
+             'title = "VDRive (small) ablations on the default synthetic val split"', 'kind = "openloop"',
+             f'protocol = "{protocol}"'] + ([f'groundtruth = "{gt_file}"'] if gt_file else []) + \
+            ["seed = 0", "bootstrap = 1000"]
+    axes: dict[str, tuple[str, list[tuple[str, str]]]] = {}
+    for axis, main_label, label, path in rows:
+        axes.setdefault(axis, (main_label, [(main_label, main_file)]))[1].append((label, path))
+    for axis, (main_label, items) in axes.items():
+        lines += ["", "[[axis]]", f'name = "{_slug(axis)}"', f'title = "{axis}"', f'proposed = "{main_label}"',
+                  "variants = ["]
+        lines += [f'  {{ label = "{lab}", predictions = "{path}" }},' for lab, path in items]
+        lines.append("]")
+    return "\n".join(lines) + "\n"
 
 
 def _row(name: str, summary: dict, seconds: float | None) -> dict:
@@ -79,6 +108,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--variants", default="all", choices=["all", "main"])
     ap.add_argument("--protocol", default="vdrive")
     ap.add_argument("--out", type=Path, default=REPO / "reports" / "model" / "model_vs_baselines.md")
+    ap.add_argument("--predictions-dir", type=Path, default=REPO / "reports" / "model-inputs",
+                    help="where the val predictions of every VDRive row and the ground truth go")
     args = ap.parse_args(argv)
 
     import torch
@@ -124,16 +155,44 @@ def main(argv: list[str] | None = None) -> int:
     main_cfg = pipeline.load_config(args.config)
     main_dir = args.work / f"run_{main_cfg['name']}"
     t = time.perf_counter()
-    pipeline.train(main_cfg, train_data, main_dir, device=args.device, progress=False)
+    trained = []  # whether each VDRive run trained a stage now (False: resumed entirely from --work)
+    summary = pipeline.train(main_cfg, train_data, main_dir, device=args.device, progress=False)
+    trained.append(not all(v == "loaded" for v in summary["stages"].values()))
     main_s = time.perf_counter() - t
-    score(f"VDRive ({main_cfg['name']})", pipeline.predictions_file(main_dir, val_data, args.device), main_s)
+    args.predictions_dir.mkdir(parents=True, exist_ok=True)
+    reports = REPO / "reports"
+
+    def keep(preds: dict, name: str) -> str:
+        preds = dict(preds, method=name, meta={k: v for k, v in preds["meta"].items() if k != "run_dir"})
+        path = args.predictions_dir / f"{_slug(name)}.json"
+        write_json_atomic(path, preds, indent=None)
+        return str(Path("..") / path.relative_to(REPO)) if path.is_relative_to(REPO) else str(path)
+
+    from vdrive_eval.io.groundtruth import default_groundtruth_path, load_groundtruth
+    from vdrive_eval.io.nuscenes import write_groundtruth
+
+    gt_path = None  # the embedded default ground truth, when the data are the default world
+    if sorted(map(str, load_groundtruth(default_groundtruth_path()).tokens)) != sorted(map(str, gt_val.tokens)):
+        gt_path = args.predictions_dir / "groundtruth_val.json"
+        write_groundtruth(build_groundtruth(data_dir, version, split="val", frame="ego"), gt_path)
+    main_name = f"VDRive ({main_cfg['name']})"
+    preds = pipeline.predictions_file(main_dir, val_data, args.device)
+    score(main_name, preds, main_s)
+    main_file = keep(preds, main_name)
+    spec_rows = []
     if args.variants == "all":
-        for i, (name, overrides) in enumerate(variants(main_cfg)):
+        for i, (axis, main_label, name, overrides) in enumerate(variants(main_cfg)):
             cfg = pipeline.load_config(args.config, overrides)
             run_dir = args.work / f"variant_{i}"
             t = time.perf_counter()
-            pipeline.train(cfg, train_data, run_dir, device=args.device, progress=False, reuse_from=main_dir)
-            score(f"VDRive, {name}", pipeline.predictions_file(run_dir, val_data, args.device), time.perf_counter() - t)
+            summary = pipeline.train(cfg, train_data, run_dir, device=args.device, progress=False, reuse_from=main_dir)
+            trained.append(not all(v == "loaded" for v in summary["stages"].values()))
+            preds = pipeline.predictions_file(run_dir, val_data, args.device)
+            score(f"VDRive, {name}", preds, time.perf_counter() - t)
+            spec_rows.append((axis, main_label, name, keep(preds, f"VDRive, {name}")))
+        gt_rel = None if gt_path is None else (str(Path("..") / gt_path.relative_to(REPO))
+                                               if gt_path.is_relative_to(REPO) else str(gt_path))
+        write_text_atomic(reports / "model_ablation.toml", ablation_spec(main_file, spec_rows, args.protocol, gt_rel))
     device = "cuda" if (args.device == "cuda" or (args.device == "auto" and torch.cuda.is_available())) else "cpu"
     header = (f"# VDRive vs baselines on {data_dir} (val, {len(gt_val)} samples), protocol {args.protocol}\n\n"
               f"L2 and collision averaged over the steps up to each horizon (protocol {args.protocol}); "
@@ -141,6 +200,9 @@ def main(argv: list[str] | None = None) -> int:
               f"(variants: only their changed stages).")
     text = markdown(rows, header)
     print(text)
+    if not trained[0]:
+        print(f"(runs in {args.work} were resumed: 'train s' is not a training time; {args.out} is kept)")
+        return 0
     write_text_atomic(args.out, text)
     write_json_atomic(args.out.with_suffix(".json"), {"rows": rows, "summaries": summaries,
                                                       "config": main_cfg, "data": str(data_dir)})
