@@ -3,7 +3,9 @@
 Stages (:data:`STAGES`), each saved as ``RUN_DIR/<stage>.pt`` with its losses in
 ``RUN_DIR/losses/<stage>.csv``; a stage whose checkpoint exists is loaded instead of retrained, so an
 interrupted ``train`` resumes at the first missing stage. ``RUN_DIR/config.json`` holds the full
-config; resuming with a different config is refused.
+config; resuming with a different config is refused. ``reuse_from`` (``train --reuse-from``) copies
+the leading stages of another run whose config sections are unchanged (:data:`STAGE_SECTIONS`).
+Every stage seeds torch and numpy with ``seed * 1000 + stage index``; on CPU a run is deterministic.
 
 1. ``tokenizer``: the CVQ-VAE (:mod:`vdrive_eval.model.cvqvae`) on camera images (annotated and, with
    ``data.use_risky``, risky counterfactual ones) conditioned on their trajectories, reconstructing
@@ -11,11 +13,13 @@ config; resuming with a different config is refused.
 2. ``vla_pretrain``: token-generation pre-training of the VLA (:mod:`vdrive_eval.model.vla`):
    cross-entropy of the chosen output tokens (future codes = codes of the next frame conditioned on
    the annotated trajectory, action, command, waypoints) given (image, previous action, previous
-   command).
+   command, and with ``vla.ego_status`` the current speed / acceleration / yaw rate, an extension);
+   binned values use Gaussian soft targets of ``pretrain.label_sigma_bins`` bins.
 3. ``vla_finetune``: preference fine-tuning, DPO (:mod:`vdrive_eval.model.dpo`) of chosen (annotated
    safe) versus rejected (risky counterfactual: its codes, actions, trajectory) against a frozen copy
-   of the pre-trained VLA, plus ``sft_weight`` times the pre-training token loss of the chosen output. Skipped (the
-   pre-trained weights are kept) when ``finetune.enabled`` is false or there are no risky scenes.
+   of the pre-trained VLA, plus ``sft_weight`` times the pre-training token loss of the chosen
+   output. Skipped (the pre-trained weights are kept) when ``finetune.enabled`` is false or there
+   are no risky scenes.
 4. ``reward_dataset``: the offline dataset ``D = {(s, a, R, s', done)}`` of annotated, risky and
    VLA-predicted state-action pairs, rewards from :func:`vdrive_eval.model.data.reward_fn_for`.
    ``s = (codes of the current image conditioned on the pair's trajectory, previous action, previous
