@@ -102,15 +102,16 @@ def test_packaged_configs_load():
 
 @pytest.mark.slow
 def test_torchrun_two_cpu_processes_train_data_parallel(tmp_path):
+    """Two ranks train in step: after every stage train() compares the ranks' weights and raises
+    when they differ, so a clean exit means they stayed identical."""
     import os
-    import shutil
     import subprocess
     import sys
     from pathlib import Path
 
     torchrun = Path(sys.executable).with_name("torchrun")
     cli = Path(sys.executable).with_name("vdrive-eval")
-    if not torchrun.exists() or not cli.exists() or shutil.which("true") is None:
+    if not torchrun.exists() or not cli.exists():
         pytest.skip("torchrun or the vdrive-eval script is not installed beside this Python")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     out = tmp_path / "ddp"
@@ -121,6 +122,36 @@ def test_torchrun_two_cpu_processes_train_data_parallel(tmp_path):
     assert proc.stdout.count("trained config tiny") == 1  # only rank 0 reports
     preds = pipeline.predict_split(out, random_model_data(6, seed=1))
     assert len(preds) == 6
+
+
+@pytest.mark.slow
+def test_rank_divergence_is_detected(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    torchrun = Path(sys.executable).with_name("torchrun")
+    if not torchrun.exists():
+        pytest.skip("torchrun is not installed beside this Python")
+    script = tmp_path / "diverge.py"
+    script.write_text(
+        "import os, torch\n"
+        "from vdrive_eval.model.pipeline import Runtime\n"
+        "rt = Runtime('cpu')\n"
+        "torch.manual_seed(0)\n"
+        "same = torch.nn.Linear(3, 3)\n"
+        "rt.check_in_sync(same, 'same')\n"
+        "torch.manual_seed(rt.rank)\n"
+        "try:\n"
+        "    rt.check_in_sync(torch.nn.Linear(3, 3), 'different')\n"
+        "except RuntimeError as exc:\n"
+        "    print('DIVERGED', rt.rank, exc)\n")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run([str(torchrun), "--nproc_per_node", "2", "--master_port", "29562", str(script)],
+                          capture_output=True, text=True, env=env, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.count("DIVERGED") == 2 and "weights diverged" in proc.stdout
 
 
 @pytest.mark.parametrize("overrides", [

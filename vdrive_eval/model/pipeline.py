@@ -222,6 +222,19 @@ class Runtime:
         if self.distributed:
             torch.distributed.barrier()
 
+    def check_in_sync(self, module: nn.Module, what: str) -> None:
+        """Raise when the ranks' copies of ``module`` differ (a checksum of every parameter)."""
+        if not self.distributed:
+            return
+        total = torch.zeros(1, dtype=torch.float64, device=self.device)
+        for p in module.parameters():
+            total += p.detach().double().abs().sum()
+        lo, hi = total.clone(), total.clone()
+        torch.distributed.all_reduce(lo, torch.distributed.ReduceOp.MIN)
+        torch.distributed.all_reduce(hi, torch.distributed.ReduceOp.MAX)
+        if float(hi - lo) > 1e-6 * max(float(hi), 1.0):
+            raise RuntimeError(f"{what}: the {self.world} ranks' weights diverged (checksums {float(lo)} .. {float(hi)})")
+
     def mean(self, value: float) -> float:
         if not self.distributed:
             return value
@@ -808,6 +821,10 @@ def train(cfg: dict, data: ModelData, run_dir: str | os.PathLike, device: str = 
                 payload, rows, models.policy = _stage_policy(cfg, data, rt, run, prog, models, table, seed)
             else:
                 payload, rows, models.refiner = _stage_refine(cfg, data, rt, run, prog, models, seed)
+            trained = {"tokenizer": models.tokenizer, "vla_pretrain": models.vla, "vla_finetune": models.vla,
+                       "policy": models.policy, "refine": models.refiner}.get(stage)
+            if trained is not None:
+                rt.check_in_sync(trained, stage)
             if rt.is_main:
                 run.save(stage, payload)
                 run.write_losses(stage, rows)
