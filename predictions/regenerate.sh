@@ -10,3 +10,10 @@ vdrive-eval baseline ground-truth --out predictions/ground_truth.json
 python reports/make_noise_variants.py predictions/ego_mlp.json 0.25 0.5 --seed 0
 vdrive-eval ablation reports/baselines.toml
 bash benchmarks/ci_gate.sh --update
+# VDRive (`small` config, 2-4 minutes of CPU training), only with --with-model:
+if [[ "${1:-}" == "--with-model" ]]; then
+  work=$(mktemp -d)
+  vdrive-eval synth --out "$work/synth_cam" --scenes 32 --seed 0 --camera
+  vdrive-eval train --config small --data "$work/synth_cam" --out "$work/runs/small" --device cpu
+  vdrive-eval run --checkpoint "$work/runs/small" --data "$work/synth_cam" --split val --out predictions/vdrive_small.json
+fi
