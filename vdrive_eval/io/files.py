@@ -66,3 +66,17 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
 def write_json_atomic(path: str | os.PathLike, obj: Any, indent: int | None = 1) -> Path:
     """Serialise ``obj`` as strict JSON (NaN refused) and write it atomically."""
     return write_text_atomic(path, json.dumps(obj, indent=indent, allow_nan=False) + "\n")
+
+
+def check_header(raw: dict, fmt: str, version: int, file: object) -> str:
+    """Check the ``format``/``version``/``frame`` keys shared by our file formats; return the frame."""
+    from vdrive_eval.types import FRAMES  # noqa: PLC0415
+
+    if raw.get("format") != fmt:
+        raise input_error(f"format is {raw.get('format')!r}, expected {fmt!r}", file, field="format")
+    if raw.get("version") != version:
+        raise input_error(f"version {raw.get('version')!r} is not supported (expected {version})", file, field="version")
+    frame = raw.get("frame")
+    if frame not in FRAMES:
+        raise input_error(f"unknown frame {frame!r}, expected one of {FRAMES}", file, field="frame")
+    return frame

@@ -17,8 +17,8 @@ import numpy as np
 
 from vdrive_eval import frames
 from vdrive_eval.errors import input_error
-from vdrive_eval.io.files import read_json
-from vdrive_eval.types import COMMANDS, FRAMES, Frame
+from vdrive_eval.io.files import check_header, read_json
+from vdrive_eval.types import COMMANDS, Frame
 
 GT_FORMAT = "vdrive-eval/groundtruth"
 GT_VERSION = 1
@@ -211,13 +211,7 @@ def groundtruth_from_dict(raw: Any, source: str = "<ground truth>") -> GroundTru
     f = source
     if not isinstance(raw, dict):
         raise input_error("expected a JSON object", f)
-    if raw.get("format") != GT_FORMAT:
-        raise input_error(f"format is {raw.get('format')!r}, expected {GT_FORMAT!r}", f, field="format")
-    if raw.get("version") != GT_VERSION:
-        raise input_error(f"version {raw.get('version')!r} is not supported (expected {GT_VERSION})", f, field="version")
-    frame = raw.get("frame")
-    if frame not in FRAMES:
-        raise input_error(f"unknown frame {frame!r}, expected one of {FRAMES}", f, field="frame")
+    frame = check_header(raw, GT_FORMAT, GT_VERSION, f)
     dt = _num(raw.get("dt_s"), f, None, "dt_s")
     horizon = raw.get("horizon")
     if not isinstance(horizon, int) or isinstance(horizon, bool) or horizon < 1:

@@ -21,7 +21,7 @@ import numpy as np
 
 from vdrive_eval import frames
 from vdrive_eval.errors import input_error
-from vdrive_eval.io.files import read_json
+from vdrive_eval.io.files import check_header, read_json
 from vdrive_eval.io.groundtruth import GroundTruth
 from vdrive_eval.types import COMMANDS, FRAMES
 
@@ -73,13 +73,7 @@ def predictions_from_dict(raw: Any, source: str = "<predictions>", frame: str | 
     if not isinstance(raw, dict):
         raise input_error("expected a JSON object", f)
     if "format" in raw or "predictions" in raw:
-        if raw.get("format") != PRED_FORMAT:
-            raise input_error(f"format is {raw.get('format')!r}, expected {PRED_FORMAT!r}", f, field="format")
-        if raw.get("version") != PRED_VERSION:
-            raise input_error(f"version {raw.get('version')!r} is not supported (expected {PRED_VERSION})", f, field="version")
-        file_frame = raw.get("frame")
-        if file_frame not in FRAMES:
-            raise input_error(f"unknown frame {file_frame!r}, expected one of {FRAMES}", f, field="frame")
+        file_frame = check_header(raw, PRED_FORMAT, PRED_VERSION, f)
         if frame is not None and frame != file_frame:
             raise input_error(f"--frame {frame} contradicts the file's frame {file_frame!r}", f, field="frame")
         frame = file_frame
