@@ -18,8 +18,11 @@ def _params(lidar_to_ego: Mapping[str, float]) -> tuple[float, float, float]:
     return float(lidar_to_ego["x"]), float(lidar_to_ego["y"]), float(lidar_to_ego["yaw"])
 
 
-def transform_points(xy: np.ndarray, tx: float, ty: float, yaw: float) -> np.ndarray:
-    """Apply ``p -> R(yaw) p + t`` to ``xy`` [..., 2]; returns a new array."""
+def transform_points(xy: np.ndarray, tx, ty, yaw) -> np.ndarray:
+    """Apply ``p -> R(yaw) p + t`` to ``xy`` [..., 2]; returns a new array.
+
+    ``tx``, ``ty``, ``yaw`` are scalars or arrays that broadcast against ``xy[..., 0]``.
+    """
     xy = np.asarray(xy, dtype=np.float64)
     c, s = np.cos(yaw), np.sin(yaw)
     out = np.empty_like(xy)
@@ -30,8 +33,8 @@ def transform_points(xy: np.ndarray, tx: float, ty: float, yaw: float) -> np.nda
 
 def inverse(tx: float, ty: float, yaw: float) -> tuple[float, float, float]:
     """Parameters of the inverse transform of ``(tx, ty, yaw)``."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    return float(-(c * tx + s * ty)), float(s * tx - c * ty), float(-yaw)
+    itx, ity, iyaw = inverse_array(np.array([[tx, ty, yaw]]))[0]
+    return float(itx), float(ity), float(iyaw)
 
 
 def inverse_array(params: np.ndarray) -> np.ndarray:
@@ -70,12 +73,6 @@ def forward_heading(frame: Frame | str) -> float:
     return 0.0 if Frame(frame) == Frame.EGO else float(np.pi / 2)
 
 
-def lateral_left(xy: np.ndarray, frame: Frame | str) -> np.ndarray:
-    """Leftward lateral coordinate of positions [..., 2]: ``y`` in ``ego``, ``-x`` in ``lidar_top``."""
-    xy = np.asarray(xy, dtype=np.float64)
-    return xy[..., 1] if Frame(frame) == Frame.EGO else -xy[..., 0]
-
-
 def convert_trajectories(xy: np.ndarray, heading: np.ndarray, src: Frame | str, dst: Frame | str,
                          lidar_to_ego: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Convert ego trajectories of N samples between frames, including the tracked point.
@@ -100,18 +97,10 @@ def convert_trajectories(xy: np.ndarray, heading: np.ndarray, src: Frame | str, 
         return xy, heading
     l2e = np.asarray(lidar_to_ego, dtype=np.float64)
     lx, ly, lyaw = (l2e[:, i, None] for i in range(3))
+    lever = np.broadcast_to(np.stack([lx, ly], axis=-1), xy.shape)  # lidar origin in the body frame
     if src == Frame.LIDAR_TOP:
-        c, s = np.cos(lyaw), np.sin(lyaw)
-        ex = c * xy[..., 0] - s * xy[..., 1] + lx
-        ey = s * xy[..., 0] + c * xy[..., 1] + ly
-        eh = heading + lyaw
-        ch, sh = np.cos(eh), np.sin(eh)
-        ex = ex - (ch * lx - sh * ly)
-        ey = ey - (sh * lx + ch * ly)
-        return np.stack([ex, ey], axis=-1), eh
+        ego_heading = heading + lyaw
+        return transform_points(xy, lx, ly, lyaw) - transform_points(lever, 0.0, 0.0, ego_heading), ego_heading
     # ego -> lidar_top: move to the lidar origin, then change axes
-    ch, sh = np.cos(heading), np.sin(heading)
-    px = xy[..., 0] + ch * lx - sh * ly - lx
-    py = xy[..., 1] + sh * lx + ch * ly - ly
-    c, s = np.cos(-lyaw), np.sin(-lyaw)
-    return np.stack([c * px - s * py, s * px + c * py], axis=-1), heading - lyaw
+    lidar_pos = xy + transform_points(lever, 0.0, 0.0, heading) - lever
+    return transform_points(lidar_pos, 0.0, 0.0, -lyaw), heading - lyaw

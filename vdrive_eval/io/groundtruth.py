@@ -117,12 +117,8 @@ def _rigid(poses: np.ndarray, l2e: np.ndarray, rows: np.ndarray, src: str) -> np
     of the sample each row belongs to (``rows`` [R])."""
     params = l2e if src == Frame.LIDAR_TOP.value else frames.inverse_array(l2e)
     tx, ty, yaw = (params[rows, i, None] for i in range(3))
-    c, s = np.cos(yaw), np.sin(yaw)
-    out = np.empty_like(poses)
-    out[..., 0] = c * poses[..., 0] - s * poses[..., 1] + tx
-    out[..., 1] = s * poses[..., 0] + c * poses[..., 1] + ty
-    out[..., 2] = poses[..., 2] + yaw
-    return out
+    return np.concatenate([frames.transform_points(poses[..., :2], tx, ty, yaw), (poses[..., 2] + yaw)[..., None]],
+                          axis=-1)
 
 
 # ----------------------------------------------------------------------------------- parsing
