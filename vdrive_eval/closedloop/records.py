@@ -195,24 +195,27 @@ def parse_record(raw: Any, file: object = None, position: int | None = None) -> 
     )
 
 
+def _numbers_in(messages: tuple[str, ...], pattern: re.Pattern, group: int, what: str, expected: str,
+                key: str, file: object, route: object) -> list[float]:
+    """The number matched by ``pattern`` in each message (InputError naming file, route and index if none)."""
+    out = []
+    for i, message in enumerate(messages):
+        m = pattern.search(message)
+        if m is None:
+            raise input_error(f"unparseable {what} {message!r} (expected '{expected}')", file,
+                              f"route {route}" if route is not None else None, f"infractions.{key}[{i}]")
+        out.append(float(m.group(group).rstrip("%")))
+    return out
+
+
 def parse_min_speed_messages(messages: tuple[str, ...], file: object = None, route: object = None) -> tuple[float, ...]:
     """The percentages in min-speed messages, in order (InputError naming file and route if one has none).
 
     ``"Average speed is 179.64% of the surrounding traffic's one"`` -> 179.64. The number is found
     with the pattern of Bench2Drive's efficiency script (``\\b\\d+\\.?\\d*%``).
     """
-    out = []
-    for i, message in enumerate(messages):
-        m = _PCT.search(message)
-        if m is None:
-            raise input_error(
-                f"unparseable min-speed message {message!r} (expected 'Average speed is <number>% ...')",
-                file,
-                f"route {route}" if route is not None else None,
-                f"infractions.{MIN_SPEED_KEY}[{i}]",
-            )
-        out.append(float(m.group().rstrip("%")))
-    return tuple(out)
+    return tuple(_numbers_in(messages, _PCT, 0, "min-speed message", "Average speed is <number>% ...",
+                             MIN_SPEED_KEY, file, route))
 
 
 def parse_off_lane_messages(messages: tuple[str, ...], file: object = None, route: object = None) -> float:
@@ -220,15 +223,5 @@ def parse_off_lane_messages(messages: tuple[str, ...], file: object = None, rout
 
     ``"Agent went outside its route lanes for about 4.0 meters (6.12% of the completed route)"`` -> 4.0.
     """
-    total = 0.0
-    for i, message in enumerate(messages):
-        m = _OFF_LANE_M.search(message)
-        if m is None:
-            raise input_error(
-                f"unparseable message {message!r} (expected '... for about <number> meters ...')",
-                file,
-                f"route {route}" if route is not None else None,
-                f"infractions.{OUTSIDE_LANES_KEY}[{i}]",
-            )
-        total += float(m.group(1))
-    return total
+    return float(sum(_numbers_in(messages, _OFF_LANE_M, 1, "message", "... for about <number> meters ...",
+                                 OUTSIDE_LANES_KEY, file, route)))
