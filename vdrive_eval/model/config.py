@@ -28,6 +28,7 @@ STAGE_SECTIONS = {"tokenizer": ("seed", "threads", "data", "tokenizer"), "vla_pr
                   "vla_finetune": ("finetune",), "reward_dataset": ("rewards",), "policy": ("policy",),
                   "refine": ("refine",)}
 REFINE_KINDS = ("transformer", "lstm", "gru", "none")
+REFINE_BASES = ("vla", "cv")
 STATE_TRAJECTORIES = ("vla", "pair")
 
 #: every config key and its default; a config file overrides any subset (unknown keys are refused).
@@ -54,8 +55,11 @@ DEFAULTS: dict[str, Any] = {
                "model": {"steps": 5, "hidden": 128, "d_state": 128, "gamma": 0.99, "tau": 0.005,
                          "ema_decay": 0.995, "ema_start": 1000, "omega_q": 1.0, "lr": 3e-4, "grad_clip": 5.0,
                          "candidates": 50}},
+    # refine.model base / ego_status / command / scale_m: extensions beyond the paper's head
+    # (vdrive_eval/model/refine.py); the defaults are the paper's c_hat = Decode(...) + c
     "refine": {"kind": "transformer", "epochs": 30, "batch_size": 64, "lr": 1e-3,
-               "model": {"d_traj": 32, "d_action": 32, "layers": 2, "heads": 4}},
+               "model": {"d_traj": 32, "d_action": 32, "layers": 2, "heads": 4,
+                         "base": "vla", "ego_status": False, "command": False, "scale_m": 1.0}},
 }
 
 #: integer keys that may be 0 (every other integer key must be at least 1)
@@ -144,6 +148,18 @@ def validate_config(raw: Any, source: str) -> dict:
     if cfg["rewards"]["state_trajectory"] not in STATE_TRAJECTORIES:
         raise input_error(f"config key 'rewards.state_trajectory' is {cfg['rewards']['state_trajectory']!r}: "
                           f"expected {', '.join(STATE_TRAJECTORIES)}", source)
+    rm = cfg["refine"]["model"]
+    if rm["base"] not in REFINE_BASES:
+        raise input_error(f"config key 'refine.model.base' is {rm['base']!r}: expected {', '.join(REFINE_BASES)}",
+                          source)
+    if rm["scale_m"] <= 0:
+        raise input_error(f"config key 'refine.model.scale_m' is {rm['scale_m']}: expected a number > 0", source)
+    if rm["base"] == "cv" and not rm["ego_status"]:
+        raise input_error("config key 'refine.model.base' is 'cv': the constant-velocity rollout needs "
+                          "'refine.model.ego_status' true", source)
+    if rm["ego_status"] and not cfg["vla"]["ego_status"]:
+        raise input_error("config key 'refine.model.ego_status' is true but 'vla.ego_status' is false: a "
+                          "configuration without the ego-status token sees no ego status anywhere", source)
     v = cfg["vla"]
     if v["d_model"] % v["heads"]:
         raise input_error(f"config key 'vla.d_model' ({v['d_model']}) must be a multiple of 'vla.heads' "

@@ -1,5 +1,6 @@
 """Stage 6, ``refine``: the refinement head (:mod:`vdrive_eval.model.refine`) mapping the VLA's trajectory and
-the policy's ``U = [u_{t-1}, u_t]`` to the annotated trajectory (MSE)."""
+the policy's ``U = [u_{t-1}, u_t]`` (and, when its config asks for them, the VLA's command and the
+ego status) to the annotated trajectory (MSE)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import torch.nn.functional as F
 
 from vdrive_eval.model.models import Models, as_tensor, policy_U, vla_predict
 from vdrive_eval.model.progress import bar_for
-from vdrive_eval.model.refine import make_refiner
+from vdrive_eval.model.refine import make_refiner, refine_inputs
 
 
 def train_refine(cfg, data, rt, progress, models: Models, seed):
@@ -20,6 +21,7 @@ def train_refine(cfg, data, rt, progress, models: Models, seed):
     rt.broadcast(refiner)
     pred = vla_predict(models.vla, data, cfg, device)
     U = policy_U(models, data, pred, device, seed)
+    extra = refine_inputs(refiner, pred, data.ego_status, device)
     c, target = pred["trajectory"], as_tensor(data.trajectory, device)
     model = rt.wrap(refiner)
     opt = torch.optim.Adam(refiner.parameters(), lr=rcfg["lr"])
@@ -30,7 +32,7 @@ def train_refine(cfg, data, rt, progress, models: Models, seed):
         rt.set_epoch(loader, epoch)
         for idx in loader:
             idx = idx.to(device)
-            loss = F.mse_loss(model(c[idx], U[idx]), target[idx])
+            loss = F.mse_loss(model(c[idx], U[idx], **{k: v[idx] for k, v in extra.items()}), target[idx])
             opt.zero_grad()
             loss.backward()
             opt.step()
