@@ -15,14 +15,22 @@ for every row. Rows:
 Usage::
 
     python benchmarks/model_vs_baselines.py --work /tmp/vdrive-bench [--data DIR] [--config small]
+        [--seeds 0 1 2] [--variant-seeds 1] [--seeded-axes "VLA inputs"] [--extra-configs small_temporal]
         [--device auto] [--variants all|main] [--out reports/model/model_vs_baselines.md]
 
+Seeds: every seed of ``--seeds`` trains the main config (its ``seed`` key overridden), the
+ego-status MLP (its seed), every ``--extra-configs`` config and the variants of the
+``--seeded-axes`` axes; the first ``--variant-seeds`` seeds train every variant. The table gives
+mean +- sd over the seeds a row has (sample sd, n - 1; "-" with one seed), a second table every
+seed's numbers.
+
 Writes ``OUT`` (markdown) and ``OUT`` with ``.json`` (every summary), and prints the table; the val
-predictions of every VDRive row go to ``--predictions-dir`` with an ablation spec
+predictions of every VDRive row of the first seed go to ``--predictions-dir`` with an ablation spec
 ``reports/model_ablation.toml`` (one axis per ablation, the main run proposed), so that
 ``vdrive-eval ablation reports/model_ablation.toml`` adds bootstrap intervals and paired tests.
 Training time on CPU: about one ``small`` run for the main row plus the changed stages of each
-variant; runs in ``--work`` are resumed, so a second call only predicts and scores.
+variant; runs in ``--work`` are resumed, so a second call only predicts and scores (the training
+time of a run is kept in its folder, ``bench_train_s.json``, and reported from there).
 """
 
 from __future__ import annotations
@@ -39,6 +47,10 @@ sys.path.insert(0, str(REPO))
 def variants(main_cfg: dict) -> list[tuple[str, str, str, dict]]:
     """(axis, main label on that axis, row name, config overrides) of every ablation."""
     ego = main_cfg["vla"]["ego_status"]
+    head = main_cfg["refine"]["model"]
+    # without the ego-status token the refinement head may not see the ego status either
+    no_ego_head = ({"refine": {"model": {"base": "vla", "ego_status": False}}}
+                   if ego and (head["ego_status"] or head["base"] != "vla") else {})
     kind = main_cfg["refine"]["kind"]
     out = [("refinement", kind, f"refinement: {k}", {"refine": {"kind": k}})
            for k in ("transformer", "lstm", "gru", "none") if k != kind]
@@ -48,7 +60,10 @@ def variants(main_cfg: dict) -> list[tuple[str, str, str, dict]]:
              {"policy": {"model": {"omega_q": 0.0}}}),
             ("VLA inputs", "with ego status" if ego else "paper inputs",
              "VLA without ego status (paper inputs)" if ego else "VLA with ego status (extension)",
-             {"vla": {"ego_status": not ego}})]
+             {"vla": {"ego_status": not ego}, **no_ego_head})]
+    if head["base"] != "vla" or head["ego_status"] or head["command"]:
+        out.append(("refinement inputs", "extended head", "paper refinement head (+ c, MLP(U) only)",
+                    {"refine": {"model": {"base": "vla", "ego_status": False, "command": False, "scale_m": 1.0}}}))
     return out
 
 
@@ -74,11 +89,16 @@ def ablation_spec(main_file: str, rows: list[tuple[str, str, str, str]], protoco
     return "\n".join(lines) + "\n"
 
 
-def _row(name: str, summary: dict, seconds: float | None) -> dict:
+METRIC_COLS = ["l2_1s_m", "l2_2s_m", "l2_3s_m", "l2_avg_m", "collision_1s_pct", "collision_2s_pct",
+               "collision_3s_pct", "collision_avg_pct"]
+COL_TITLES = ["L2 1s (m)", "L2 2s (m)", "L2 3s (m)", "L2 avg (m)", "Col 1s (%)", "Col 2s (%)", "Col 3s (%)",
+              "Col avg (%)"]
+
+
+def _row(name: str, summary: dict, seconds: float | None, seed: int | None = None) -> dict:
     m = summary["metrics"]
-    return {"method": name, "n_evaluated": summary["n_evaluated"], "seconds": seconds,
-            **{k: m[k] for k in ("l2_1s_m", "l2_2s_m", "l2_3s_m", "l2_avg_m", "collision_1s_pct",
-                                 "collision_2s_pct", "collision_3s_pct", "collision_avg_pct")}}
+    return {"method": name, "seed": seed, "n_evaluated": summary["n_evaluated"], "seconds": seconds,
+            **{k: m[k] for k in METRIC_COLS}}
 
 
 def _fmt(v) -> str:
@@ -86,15 +106,47 @@ def _fmt(v) -> str:
 
 
 def markdown(rows: list[dict], header: str) -> str:
-    cols = ["l2_1s_m", "l2_2s_m", "l2_3s_m", "l2_avg_m", "collision_1s_pct", "collision_2s_pct",
-            "collision_3s_pct", "collision_avg_pct"]
-    lines = [header, "",
-             "| method | L2 1s (m) | L2 2s (m) | L2 3s (m) | L2 avg (m) | Col 1s (%) | Col 2s (%) | Col 3s (%) "
-             "| Col avg (%) | n | train s |",
-             "|---" * 11 + "|"]
+    """One line per row (a single seed's numbers)."""
+    lines = [header, "", "| method | seed | " + " | ".join(COL_TITLES) + " | n | train s |", "|---" * 12 + "|"]
     for r in rows:
         secs = "-" if r["seconds"] is None else f"{r['seconds']:.0f}"
-        lines.append(f"| {r['method']} | " + " | ".join(_fmt(r[c]) for c in cols) + f" | {r['n_evaluated']} | {secs} |")
+        seed = "-" if r.get("seed") is None else str(r["seed"])
+        lines.append(f"| {r['method']} | {seed} | " + " | ".join(_fmt(r[c]) for c in METRIC_COLS)
+                     + f" | {r['n_evaluated']} | {secs} |")
+    return "\n".join(lines) + "\n"
+
+
+def aggregate(rows: list[dict]) -> list[dict]:
+    """Per method (in first-seen order): mean and sample sd (n - 1) of every metric over its seeds."""
+    import statistics
+
+    out: dict[str, dict] = {}
+    for r in rows:
+        out.setdefault(r["method"], {"method": r["method"], "runs": []})["runs"].append(r)
+    for agg in out.values():
+        runs = agg["runs"]
+        agg["seeds"] = [r.get("seed") for r in runs]
+        agg["n_evaluated"] = runs[0]["n_evaluated"]
+        secs = [r["seconds"] for r in runs if r["seconds"] is not None]
+        agg["seconds_mean"] = statistics.fmean(secs) if secs else None
+        for c in METRIC_COLS:
+            vals = [r[c] for r in runs]
+            agg[c] = {"mean": statistics.fmean(vals), "sd": statistics.stdev(vals) if len(vals) > 1 else None,
+                      "values": vals}
+    return list(out.values())
+
+
+def markdown_aggregate(aggs: list[dict], header: str) -> str:
+    lines = [header, "", "| method | " + " | ".join(COL_TITLES) + " | seeds | n | train s (mean) |",
+             "|---" * 12 + "|"]
+    for a in aggs:
+        cells = []
+        for c in METRIC_COLS:
+            m = a[c]
+            cells.append(f"{m['mean']:.3f}" + ("" if m["sd"] is None else f" ± {m['sd']:.3f}"))
+        seeds = ", ".join("-" if x is None else str(x) for x in a["seeds"])
+        secs = "-" if a["seconds_mean"] is None else f"{a['seconds_mean']:.0f}"
+        lines.append(f"| {a['method']} | " + " | ".join(cells) + f" | {seeds} | {a['n_evaluated']} | {secs} |")
     return "\n".join(lines) + "\n"
 
 
@@ -103,6 +155,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", required=True, type=Path, help="folder for the dataset (if generated) and the runs")
     ap.add_argument("--data", type=Path, default=None, help="camera world (default: generate the default one)")
     ap.add_argument("--config", default="small")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds (config key 'seed')")
+    ap.add_argument("--variant-seeds", type=int, default=1,
+                    help="how many of --seeds (the first) train every ablation variant")
+    ap.add_argument("--seeded-axes", nargs="*", default=["VLA inputs"],
+                    help="ablation axes whose variants train for every seed")
+    ap.add_argument("--extra-configs", nargs="*", default=[],
+                    help="more configs (packaged names or files) trained for every seed, one row each")
     ap.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     ap.add_argument("--variants", default="all", choices=["all", "main"])
     ap.add_argument("--protocol", default="vdrive")
@@ -110,6 +169,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--predictions-dir", type=Path, default=REPO / "reports" / "model-inputs",
                     help="where the val predictions of every VDRive row and the ground truth go")
     args = ap.parse_args(argv)
+
+    import json
 
     import torch
 
@@ -131,26 +192,33 @@ def main(argv: list[str] | None = None) -> int:
 
     rows, summaries = [], {}
 
-    def score(name: str, preds: dict, seconds: float | None) -> None:
+    def score(name: str, preds: dict, seconds: float | None, seed: int | None) -> None:
         summary = evaluate(predictions_from_dict(preds, name), gt_val, args.protocol).summary
-        summaries[name] = summary
-        rows.append(_row(name, summary, seconds))
+        summaries[f"{name} [seed {seed}]"] = summary
+        rows.append(_row(name, summary, seconds, seed))
         print(markdown(rows[-1:], f"## {name}").splitlines()[-1], flush=True)
 
-    score("constant velocity", baselines.constant_velocity(gt_val), None)
-    t = time.perf_counter()
-    mlp = baselines.EgoStatusMLP(seed=0).fit(gt_train)
-    score("ego-status MLP", mlp.predict(gt_val), time.perf_counter() - t)
+    score("constant velocity", baselines.constant_velocity(gt_val), None, None)
+    for seed in args.seeds:
+        t = time.perf_counter()
+        mlp = baselines.EgoStatusMLP(seed=seed).fit(gt_train)
+        score("ego-status MLP", mlp.predict(gt_val), time.perf_counter() - t, seed)
 
     train_data = load_model_data(data_dir, "train")
     val_data = load_model_data(data_dir, "val")
-    main_cfg = pipeline.load_config(args.config)
-    main_dir = args.work / f"run_{main_cfg['name']}"
-    t = time.perf_counter()
-    trained = []  # whether each VDRive run trained a stage now (False: resumed entirely from --work)
-    summary = pipeline.train(main_cfg, train_data, main_dir, device=args.device, progress=False)
-    trained.append(not all(v == "loaded" for v in summary["stages"].values()))
-    main_s = time.perf_counter() - t
+    resumed = []  # runs resumed entirely from --work (their time is the stored one)
+
+    def train_run(cfg: dict, run_dir: Path, reuse_from: Path | None = None) -> float | None:
+        t = time.perf_counter()
+        summary = pipeline.train(cfg, train_data, run_dir, device=args.device, progress=False, reuse_from=reuse_from)
+        stamp = run_dir / "bench_train_s.json"
+        if all(v == "loaded" for v in summary["stages"].values()):
+            resumed.append(str(run_dir))
+            return json.loads(stamp.read_text())["seconds"] if stamp.exists() else None
+        seconds = time.perf_counter() - t
+        write_json_atomic(stamp, {"seconds": seconds, "note": "wall time of the stages trained by this run"})
+        return seconds
+
     args.predictions_dir.mkdir(parents=True, exist_ok=True)
     reports = REPO / "reports"
 
@@ -168,37 +236,58 @@ def main(argv: list[str] | None = None) -> int:
     if sorted(map(str, load_groundtruth(default_groundtruth_path()).tokens)) != sorted(map(str, gt_val.tokens)):
         gt_path = args.predictions_dir / "groundtruth_val.json"
         write_groundtruth(build_groundtruth(data_dir, version, split="val", frame="ego"), gt_path)
-    main_name = f"VDRive ({main_cfg['name']})"
-    preds = pipeline.predictions_file(main_dir, val_data, args.device)
-    score(main_name, preds, main_s)
-    main_file = keep(preds, main_name)
-    spec_rows = []
-    if args.variants == "all":
+    base_cfg = pipeline.load_config(args.config)
+    main_name = f"VDRive ({base_cfg['name']})"
+    spec_rows, main_file = [], None
+    for k, seed in enumerate(args.seeds):
+        main_cfg = pipeline.load_config(args.config, {"seed": seed})
+        main_dir = args.work / f"run_{main_cfg['name']}_seed{seed}"
+        secs = train_run(main_cfg, main_dir)
+        preds = pipeline.predictions_file(main_dir, val_data, args.device)
+        score(main_name, preds, secs, seed)
+        if k == 0:
+            main_file = keep(preds, main_name)
+        for extra in args.extra_configs:
+            cfg = pipeline.load_config(extra, {"seed": seed})
+            run_dir = args.work / f"run_{cfg['name']}_seed{seed}"
+            secs = train_run(cfg, run_dir)
+            score(f"VDRive ({cfg['name']})", pipeline.predictions_file(run_dir, val_data, args.device), secs, seed)
+        if args.variants != "all":
+            continue
         for i, (axis, main_label, name, overrides) in enumerate(variants(main_cfg)):
-            cfg = pipeline.load_config(args.config, overrides)
-            run_dir = args.work / f"variant_{i}"
-            t = time.perf_counter()
-            summary = pipeline.train(cfg, train_data, run_dir, device=args.device, progress=False, reuse_from=main_dir)
-            trained.append(not all(v == "loaded" for v in summary["stages"].values()))
+            if k >= args.variant_seeds and axis not in args.seeded_axes:
+                continue
+            cfg = pipeline.load_config(args.config, {**overrides, "seed": seed})
+            run_dir = args.work / f"variant_{i}_seed{seed}"
+            secs = train_run(cfg, run_dir, reuse_from=main_dir)
             preds = pipeline.predictions_file(run_dir, val_data, args.device)
-            score(f"VDRive, {name}", preds, time.perf_counter() - t)
-            spec_rows.append((axis, main_label, name, keep(preds, f"VDRive, {name}")))
+            score(f"VDRive, {name}", preds, secs, seed)
+            if k == 0:
+                spec_rows.append((axis, main_label, name, keep(preds, f"VDRive, {name}")))
+    if args.variants == "all":
         gt_rel = None if gt_path is None else (str(Path("..") / gt_path.relative_to(REPO))
                                                if gt_path.is_relative_to(REPO) else str(gt_path))
         write_text_atomic(reports / "model_ablation.toml", ablation_spec(main_file, spec_rows, args.protocol, gt_rel))
     device = "cuda" if (args.device == "cuda" or (args.device == "auto" and torch.cuda.is_available())) else "cpu"
+    n_train = len(train_data)
     header = (f"# VDRive vs baselines on {data_dir} (val, {len(gt_val)} samples), protocol {args.protocol}\n\n"
               f"L2 and collision averaged over the steps up to each horizon (protocol {args.protocol}); "
-              f"config {args.config}; trained on {device}; 'train s' is the wall time of the run "
-              f"(variants: only their changed stages).")
-    text = markdown(rows, header)
+              f"config {args.config} (+ {', '.join(args.extra_configs) or 'no other config'}); trained on {device} "
+              f"on the train split ({n_train} samples); seeds {', '.join(map(str, args.seeds))}. Cells: mean ± sd "
+              "over the seeds listed (sample sd), the ablation variants of the first "
+              f"{args.variant_seeds} seed(s) only except {', '.join(args.seeded_axes) or 'none'}. 'train s' is the "
+              "wall time of the run (variants: only their changed stages) on a shared 2-core machine, so "
+              "a loose guide.")
+    aggs = aggregate(rows)
+    text = markdown_aggregate(aggs, header) + "\n" + markdown(rows, "## Every seed")
     print(text)
-    if not trained[0]:
-        print(f"(runs in {args.work} were resumed: 'train s' is not a training time; {args.out} is kept)")
-        return 0
+    if resumed:
+        print(f"(resumed without training, reported with their stored time: {', '.join(resumed)})")
     write_text_atomic(args.out, text)
-    write_json_atomic(args.out.with_suffix(".json"), {"rows": rows, "summaries": summaries,
-                                                      "config": main_cfg, "data": str(data_dir)})
+    write_json_atomic(args.out.with_suffix(".json"), {"rows": rows, "aggregate": [
+        {k: v for k, v in a.items() if k != "runs"} for a in aggs], "summaries": summaries,
+        "config": base_cfg, "extra_configs": args.extra_configs, "seeds": args.seeds, "data": str(data_dir),
+        "train_samples": n_train, "resumed": resumed})
     return 0
 
 
