@@ -10,7 +10,7 @@ pytest.importorskip("peft", reason="the hf extra (transformers, peft) is not ins
 from transformers import CLIPVisionConfig, LlamaConfig, LlavaConfig, LlavaForConditionalGeneration  # noqa: E402
 
 from vdrive_eval.model.hf_adapter import HFVLA, action_tokens, layout_token_names  # noqa: E402
-from vdrive_eval.model.vla import VLA, TokenLayout  # noqa: E402
+from vdrive_eval.model.vla import VLA, TokenLayout, VLABatch  # noqa: E402
 
 
 
@@ -133,7 +133,7 @@ def test_log_probs_are_normalised_over_each_slot():
         assert torch.allclose(total, torch.zeros(3), atol=1e-6)
     lp = vla.token_log_probs(image, a, c, tokens)
     assert (lp < 0).all()
-    assert torch.allclose(vla.log_likelihood(image, a, c, tokens), lp.sum(-1))
+    assert torch.allclose(vla.log_likelihood(VLABatch(image, a, c), tokens), lp.sum(-1))
     # the random model is not uniform over a slot (its logits differ), so the tests below can see changes
     assert lp.std() > 0.05
 
@@ -142,40 +142,40 @@ def test_pretraining_then_dpo_with_the_adapter_disabled_as_reference():
     vla = make()
     image, a, c = batch()
     chosen, rejected = targets(seed=2), targets(seed=3)
-    before = vla.log_likelihood(image, a, c, chosen).detach()
-    assert torch.allclose(vla.reference_log_likelihood(image, a, c, chosen), before)  # LoRA B starts at 0
+    before = vla.log_likelihood(VLABatch(image, a, c), chosen).detach()
+    assert torch.allclose(vla.reference_log_likelihood(VLABatch(image, a, c), chosen), before)  # LoRA B starts at 0
     opt = torch.optim.Adam(vla.trainable_parameters(), lr=2e-2)
     for _ in range(30):
-        loss = vla.token_loss(image, a, c, chosen, sigma_bins=0.0)
+        loss = vla.token_loss(VLABatch(image, a, c), chosen, sigma_bins=0.0)
         opt.zero_grad()
         loss.backward()
         opt.step()
-    sft = vla.log_likelihood(image, a, c, chosen).detach()
+    sft = vla.log_likelihood(VLABatch(image, a, c), chosen).detach()
     assert (sft > before + 1.0).all()  # pre-training raised the chosen output's likelihood
     # before the merge the reference is the untrained base ...
-    assert torch.allclose(vla.reference_log_likelihood(image, a, c, chosen), before, atol=1e-4)
+    assert torch.allclose(vla.reference_log_likelihood(VLABatch(image, a, c), chosen), before, atol=1e-4)
     n_params = sum(p.numel() for p in vla.model.parameters())
     vla.start_preference_stage()
     # ... after it, the pre-trained VLA, with no second copy of the weights
     assert sum(p.numel() for p in vla.model.parameters()) <= n_params
-    ref_c = vla.reference_log_likelihood(image, a, c, chosen)
+    ref_c = vla.reference_log_likelihood(VLABatch(image, a, c), chosen)
     assert torch.allclose(ref_c, sft, atol=1e-3)
-    assert torch.allclose(vla.log_likelihood(image, a, c, chosen), sft, atol=1e-3)
-    ref_r = vla.reference_log_likelihood(image, a, c, rejected)
+    assert torch.allclose(vla.log_likelihood(VLABatch(image, a, c), chosen), sft, atol=1e-3)
+    ref_r = vla.reference_log_likelihood(VLABatch(image, a, c), rejected)
     opt = torch.optim.Adam(vla.trainable_parameters(), lr=2e-2)
     first = None
     for _ in range(20):
-        out = vla.preference_loss(image, a, c, chosen, rejected, beta=0.5)
+        out = vla.preference_loss(VLABatch(image, a, c), chosen, rejected, beta=0.5)
         first = out.loss.item() if first is None else first
         opt.zero_grad()
         out.loss.backward()
         opt.step()
     assert abs(first - torch.log(torch.tensor(2.0)).item()) < 1e-3  # policy == reference at the start
-    final = vla.preference_loss(image, a, c, chosen, rejected, beta=0.5)
+    final = vla.preference_loss(VLABatch(image, a, c), chosen, rejected, beta=0.5)
     assert final.loss.item() < first - 0.1 and final.accuracy == 1.0
     # the reference did not move while the adapter trained
-    assert torch.allclose(vla.reference_log_likelihood(image, a, c, chosen), ref_c, atol=1e-5)
-    assert torch.allclose(vla.reference_log_likelihood(image, a, c, rejected), ref_r, atol=1e-5)
+    assert torch.allclose(vla.reference_log_likelihood(VLABatch(image, a, c), chosen), ref_c, atol=1e-5)
+    assert torch.allclose(vla.reference_log_likelihood(VLABatch(image, a, c), rejected), ref_r, atol=1e-5)
 
 
 def test_the_images_reach_the_output_and_frames_are_separate_images():
@@ -229,7 +229,7 @@ def test_plugs_into_a_runs_token_layout_and_stacked_frames():
                            torch.as_tensor(data.trajectory))
     rejected = layout.encode(codes, torch.as_tensor(data.risky_action), torch.as_tensor(data.command),
                              torch.as_tensor(data.risky_trajectory))
-    out = vla.preference_loss(image, a, c, chosen, rejected)
+    out = vla.preference_loss(VLABatch(image, a, c), chosen, rejected)
     assert abs(out.loss.item() - torch.log(torch.tensor(2.0)).item()) < 1e-4
     out.loss.backward()
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in vla.trainable_parameters())

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from vdrive_eval.model.dpo import dpo_loss
-from vdrive_eval.model.vla import VLA, CompactVLA, TokenLayout, frozen_copy
+from vdrive_eval.model.vla import VLA, CompactVLA, TokenLayout, VLABatch, frozen_copy
 
 torch.set_num_threads(1)
 LAYOUT = TokenLayout(n_codes=4, codebook_size=8, action_bins=11, waypoint_bins=41,
@@ -96,7 +96,7 @@ def test_likelihood_is_sum_of_token_log_probs_and_protocol():
     inputs = _inputs()
     per_token = vla.token_log_probs(*inputs, tokens)
     assert torch.all(per_token <= 0)
-    assert torch.allclose(vla.log_likelihood(*inputs, tokens), per_token.sum(-1))
+    assert torch.allclose(vla.log_likelihood(VLABatch(*inputs), tokens), per_token.sum(-1))
     out = vla.predict(*inputs)
     assert out.codes.shape == (6, 4) and out.trajectory.shape == (6, 6, 2) and out.command_onehot.shape == (6, 3)
 
@@ -109,7 +109,7 @@ def test_pretraining_loss_falls_on_fixed_batch():
     opt = torch.optim.Adam(vla.parameters(), lr=3e-3)
     losses = []
     for _ in range(60):
-        loss = vla.token_loss(*inputs, tokens)
+        loss = vla.token_loss(VLABatch(*inputs), tokens)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -126,15 +126,15 @@ def test_dpo_fine_tuning_prefers_chosen_over_frozen_reference():
     chosen = LAYOUT.encode(*_targets(seed=0))
     rejected = LAYOUT.encode(*_targets(seed=1))
     with torch.no_grad():
-        ref_c, ref_r = ref.log_likelihood(*inputs, chosen), ref.log_likelihood(*inputs, rejected)
+        ref_c, ref_r = ref.log_likelihood(VLABatch(*inputs), chosen), ref.log_likelihood(VLABatch(*inputs), rejected)
     opt = torch.optim.Adam(vla.parameters(), lr=1e-3)
     losses = []
     for _ in range(30):
-        out = dpo_loss(vla.log_likelihood(*inputs, chosen), vla.log_likelihood(*inputs, rejected), ref_c, ref_r)
+        out = dpo_loss(vla.log_likelihood(VLABatch(*inputs), chosen), vla.log_likelihood(VLABatch(*inputs), rejected), ref_c, ref_r)
         opt.zero_grad()
         out.loss.backward()
         opt.step()
         losses.append(out.loss.item())
     assert losses[0] == pytest.approx(0.693147, abs=1e-4)  # policy == reference at the start
     assert losses[-1] < 0.3 and out.accuracy == 1.0
-    assert torch.allclose(ref.log_likelihood(*inputs, chosen), ref_c)  # the reference did not move
+    assert torch.allclose(ref.log_likelihood(VLABatch(*inputs), chosen), ref_c)  # the reference did not move

@@ -30,6 +30,7 @@ STAGE_SECTIONS = {"tokenizer": ("seed", "threads", "data", "tokenizer"), "vla_pr
 REFINE_KINDS = ("transformer", "lstm", "gru", "none")
 REFINE_BASES = ("vla", "cv")
 STATE_TRAJECTORIES = ("vla", "pair")
+VLA_KINDS = ("compact", "hf")
 
 #: every config key and its default; a config file overrides any subset (unknown keys are refused).
 DEFAULTS: dict[str, Any] = {
@@ -43,9 +44,16 @@ DEFAULTS: dict[str, Any] = {
     "data": {"use_risky": True, "max_train_samples": None, "history_frames": 1},
     "tokenizer": {"image_downsample": 2, "steps": 300, "batch_size": 16, "lr": 2e-3,
                   "model": {"hidden": 32, "code_dim": 16, "codebook_size": 64, "n_down": 3, "beta": 0.25}},
-    "vla": {"ego_status": False, "image_downsample": 2, "patch": 8, "d_model": 64, "layers": 2, "heads": 4, "dropout": 0.0,
+    # kind: the VLA behind the protocol (vdrive_eval/model/vla.py), "compact" (patch .. dropout) or "hf" (a
+    # Hugging Face LLaVA-style model built from the "hf" section, randomly initialised, no download)
+    "vla": {"kind": "compact", "ego_status": False, "image_downsample": 2, "patch": 8, "d_model": 64, "layers": 2,
+            "heads": 4, "dropout": 0.0,
             "action_bins": 21, "waypoint_bins": 81, "x_range_m": [-2.0, 46.0], "y_range_m": [-24.0, 24.0],
-            "scale_with_step": True, "decode_window": 3},
+            "scale_with_step": True, "decode_window": 3,
+            "hf": {"base_vocab": 64, "text_hidden": 64, "text_layers": 2, "text_heads": 4, "text_kv_heads": 2,
+                   "text_intermediate": 128, "vision_hidden": 32, "vision_layers": 1, "vision_heads": 4,
+                   "vision_intermediate": 64, "image_size": 32, "patch_size": 8, "init_range": 0.02,
+                   "lora_r": 8, "lora_alpha": 16}},
     "pretrain": {"epochs": 20, "batch_size": 32, "lr": 1e-3, "weight_decay": 0.01, "label_sigma_bins": 2.0},
     "finetune": {"enabled": True, "epochs": 3, "batch_size": 32, "lr": 1e-4, "beta": 0.1, "sft_weight": 1.0},
     # state_trajectory: the trajectory the state codes are conditioned on, "vla" (the VLA's prediction,
@@ -161,6 +169,18 @@ def validate_config(raw: Any, source: str) -> dict:
         raise input_error("config key 'refine.model.ego_status' is true but 'vla.ego_status' is false: a "
                           "configuration without the ego-status token sees no ego status anywhere", source)
     v = cfg["vla"]
+    if v["kind"] not in VLA_KINDS:
+        raise input_error(f"config key 'vla.kind' is {v['kind']!r}: expected {', '.join(VLA_KINDS)}", source)
+    if v["kind"] == "hf":
+        hf = v["hf"]
+        for a, b in (("text_hidden", "text_heads"), ("text_heads", "text_kv_heads"), ("vision_hidden", "vision_heads"),
+                     ("image_size", "patch_size")):
+            if hf[a] % hf[b]:
+                raise input_error(f"config key 'vla.hf.{a}' ({hf[a]}) must be a multiple of 'vla.hf.{b}' ({hf[b]})",
+                                  source)
+        if v["ego_status"]:
+            raise input_error("config key 'vla.ego_status' is true but 'vla.kind' is 'hf': the Hugging Face "
+                              "adapter takes no ego-status input", source)
     if v["d_model"] % v["heads"]:
         raise input_error(f"config key 'vla.d_model' ({v['d_model']}) must be a multiple of 'vla.heads' "
                           f"({v['heads']})", source)

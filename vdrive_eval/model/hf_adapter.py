@@ -1,8 +1,8 @@
 """A Hugging Face ``transformers`` vision-language model as the VDRive VLA (the :class:`~vdrive_eval.model.vla.VLA`
 protocol), fine-tuned through LoRA (``peft``).
 
-Needs the ``hf`` extra (``pip install 'vdrive-eval[hf]'``: transformers, peft); nothing else in the
-package imports this module.
+Needs the ``hf`` extra (``pip install 'vdrive-eval[hf]'``: transformers, peft); only
+:func:`vdrive_eval.model.models.build_vla` imports this module, when the config asks for ``vla.kind: hf``.
 
 What the adapter does to the wrapped model
 
@@ -27,6 +27,10 @@ What the adapter does to the wrapped model
   through ``trainable_token_indices`` (tied input / output embeddings share them; an untied head
   needs ``lm_head`` in ``modules_to_save``), and ``modules_to_save`` (default: the multi-modal
   projector) trained in full. Everything else is frozen.
+* **The protocol.** ``score`` / ``token_loss`` / ``log_likelihood`` / ``reference_log_likelihood`` /
+  ``start_preference_stage`` / ``decode`` take a :class:`~vdrive_eval.model.vla.VLABatch`, so the
+  pipeline's stages train and run it exactly as they do :class:`~vdrive_eval.model.vla.CompactVLA`
+  (``vla.kind: hf``; :func:`build_from_config` builds the model from the config section ``vla.hf``).
 * **Reference for DPO without a second copy.** :meth:`HFVLA.reference_log_likelihood` runs the same
   weights with the adapter disabled. :meth:`HFVLA.start_preference_stage` merges the current adapter
   (the pre-training) into the base weights and attaches a fresh one, so that after it the
@@ -50,7 +54,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from vdrive_eval.model.dpo import DPOOutput, dpo_loss
-from vdrive_eval.model.vla import COMMAND_NAMES, TokenLayout, VLAOutput
+from vdrive_eval.model.vla import COMMAND_NAMES, TokenLayout, TokenScores, VLABatch, VLAOutput
 
 PREV_MARKER = "<vd_prev>"
 OUT_MARKER = "<vd_out>"
@@ -197,31 +201,42 @@ class HFVLA(nn.Module):
         logp = self.slot_logits(image, prev_action, prev_command, tokens, ego_status, reference).log_softmax(-1)
         return logp.gather(-1, tokens[..., None]).squeeze(-1)
 
-    def log_likelihood(self, image, prev_action, prev_command, tokens: torch.Tensor, ego_status=None) -> torch.Tensor:
+    # ------------------------------------------------------------------ the VLA protocol (batch in)
+
+    def score(self, batch: VLABatch, outputs: Sequence[torch.Tensor], sigma_bins: float | None = 0.0) -> TokenScores:
+        """Teacher-forced token log-probs [B, L] of each of ``outputs`` (one pass each: the output is
+        the decoder's input) and the soft-target cross-entropy of ``outputs[0]`` (None for ``sigma_bins`` None)."""
+        args = (batch.image, batch.prev_action, batch.prev_command)
+        log_probs, loss = [], None
+        for i, tokens in enumerate(outputs):
+            logp = self.slot_logits(*args, tokens, batch.ego_status).log_softmax(-1).masked_fill(~self.allowed, 0.0)
+            log_probs.append(logp.gather(-1, tokens[..., None]).squeeze(-1))
+            if i == 0 and sigma_bins is not None:
+                loss = -(self.layout.soft_targets(tokens, sigma_bins) * logp).sum(-1).mean()
+        return TokenScores(tuple(log_probs), loss)
+
+    def log_likelihood(self, batch: VLABatch, tokens: torch.Tensor) -> torch.Tensor:
         """Sequence log-likelihood [B] (sum of the token log-probs), with the adapter: the policy."""
-        return self.token_log_probs(image, prev_action, prev_command, tokens, ego_status).sum(-1)
+        return self.score(batch, [tokens], None).log_likelihood(0)
 
     @torch.no_grad()
-    def reference_log_likelihood(self, image, prev_action, prev_command, tokens: torch.Tensor,
-                                 ego_status=None) -> torch.Tensor:
+    def reference_log_likelihood(self, batch: VLABatch, tokens: torch.Tensor) -> torch.Tensor:
         """Sequence log-likelihood [B] with the adapter disabled: DPO's reference, no second copy."""
-        return self.token_log_probs(image, prev_action, prev_command, tokens, ego_status, reference=True).sum(-1)
+        return self.token_log_probs(batch.image, batch.prev_action, batch.prev_command, tokens, batch.ego_status,
+                                    reference=True).sum(-1)
 
-    def token_loss(self, image, prev_action, prev_command, tokens: torch.Tensor, ego_status=None,
-                   sigma_bins: float = 0.0) -> torch.Tensor:
+    def token_loss(self, batch: VLABatch, targets: torch.Tensor, sigma_bins: float = 0.0) -> torch.Tensor:
         """Pre-training loss: cross-entropy against :meth:`TokenLayout.soft_targets` (one-hot at 0),
         mean over slots and samples."""
-        logp = self.slot_logits(image, prev_action, prev_command, tokens, ego_status).log_softmax(-1)
-        target = self.layout.soft_targets(tokens, sigma_bins)
-        return -(target * logp.masked_fill(~self.allowed, 0.0)).sum(-1).mean()
+        return self.score(batch, [targets], sigma_bins).loss
 
-    def preference_loss(self, image, prev_action, prev_command, chosen: torch.Tensor, rejected: torch.Tensor,
+    def preference_loss(self, batch: VLABatch, chosen: torch.Tensor, rejected: torch.Tensor,
                         beta: float = 0.1) -> DPOOutput:
         """DPO (:func:`vdrive_eval.model.dpo.dpo_loss`) of chosen vs rejected tokens [B, L] against the
         adapter-disabled reference."""
-        args = (image, prev_action, prev_command)
-        return dpo_loss(self.log_likelihood(*args, chosen), self.log_likelihood(*args, rejected),
-                        self.reference_log_likelihood(*args, chosen), self.reference_log_likelihood(*args, rejected),
+        scores = self.score(batch, [chosen, rejected], None)
+        return dpo_loss(scores.log_likelihood(0), scores.log_likelihood(1),
+                        self.reference_log_likelihood(batch, chosen), self.reference_log_likelihood(batch, rejected),
                         beta)
 
     def start_preference_stage(self) -> None:
@@ -261,7 +276,38 @@ class HFVLA(nn.Module):
         return torch.stack(chosen, dim=1), torch.stack(steps, dim=1)
 
     @torch.no_grad()
-    def predict(self, image, prev_action, prev_command, ego_status=None) -> VLAOutput:
-        """The VLA protocol: codes and command by argmax, values by the windowed expectation."""
-        _, logits = self.decode_tokens(image, prev_action, prev_command, ego_status)
+    def decode(self, batch: VLABatch) -> VLAOutput:
+        """The VLA protocol's constrained decoding: codes and command by argmax, values by the
+        windowed expectation of each step's distribution."""
+        _, logits = self.decode_tokens(batch.image, batch.prev_action, batch.prev_command, batch.ego_status)
         return self.layout.decode(logits)
+
+    @torch.no_grad()
+    def predict(self, image, prev_action, prev_command, ego_status=None) -> VLAOutput:
+        """:meth:`decode` of the tensors given one by one."""
+        return self.decode(VLABatch(image, prev_action, prev_command, ego_status))
+
+
+def build_from_config(hf: dict, layout: TokenLayout, frames: int = 1, channels: int = 3) -> HFVLA:
+    """A randomly initialised LLaVA (CLIP vision tower, Llama language model) from the config section
+    ``vla.hf`` behind :class:`HFVLA`: nothing is downloaded. ``base_vocab``: the language model's own
+    vocabulary (its last id is the image placeholder); the position table fits the prompt and the L
+    output tokens."""
+    from transformers import CLIPVisionConfig, LlamaConfig, LlavaConfig, LlavaForConditionalGeneration  # noqa: PLC0415
+
+    image_tokens = (hf["image_size"] // hf["patch_size"]) ** 2  # "default" features: the CLS one dropped
+    positions = frames * image_tokens + 6 + layout.length
+    text = LlamaConfig(vocab_size=hf["base_vocab"], hidden_size=hf["text_hidden"],
+                       intermediate_size=hf["text_intermediate"], num_hidden_layers=hf["text_layers"],
+                       num_attention_heads=hf["text_heads"], num_key_value_heads=hf["text_kv_heads"],
+                       max_position_embeddings=positions, tie_word_embeddings=True,
+                       initializer_range=hf["init_range"])
+    vision = CLIPVisionConfig(hidden_size=hf["vision_hidden"], intermediate_size=hf["vision_intermediate"],
+                              num_hidden_layers=hf["vision_layers"], num_attention_heads=hf["vision_heads"],
+                              image_size=hf["image_size"], patch_size=hf["patch_size"], num_channels=channels,
+                              projection_dim=hf["vision_hidden"], initializer_range=hf["init_range"])
+    cfg = LlavaConfig(vision_config=vision, text_config=text, image_token_id=hf["base_vocab"] - 1,
+                      vision_feature_select_strategy="default", vision_feature_layer=-1, tie_word_embeddings=True)
+    model = LlavaForConditionalGeneration(cfg).eval()
+    return HFVLA(model, layout, frames=frames, image_tokens=image_tokens,
+                 lora={"r": hf["lora_r"], "lora_alpha": hf["lora_alpha"]})

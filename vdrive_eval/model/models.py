@@ -1,7 +1,8 @@
 """The trained parts of a run: built from the config, loaded from checkpoints, and run on data.
 
 ``Models`` holds the tokenizer (:class:`SceneTokenizer`, the CVQ-VAE behind the run's image
-downsampling), the VLA (:class:`~vdrive_eval.model.vla.CompactVLA`), the policy
+downsampling), the VLA (any :class:`~vdrive_eval.model.vla.VLA`, built by :func:`build_vla` from
+``vla.kind``: :class:`~vdrive_eval.model.vla.CompactVLA` or the Hugging Face adapter), the policy
 (:class:`~vdrive_eval.model.diffusion.DiffusionQL`) and the refinement head. :func:`load_models`
 rebuilds them from a run's checkpoints, every tensor checked against the config
 (:func:`vdrive_eval.model.checkpoint.load_weights`).
@@ -11,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 import numpy as np
 import torch
@@ -24,7 +25,7 @@ from vdrive_eval.model.checkpoint import RunDir, load_weights
 from vdrive_eval.model.data import ModelData, history_index
 from vdrive_eval.model.diffusion import DiffusionQL, QLConfig
 from vdrive_eval.model.refine import make_refiner
-from vdrive_eval.model.vla import CompactVLA, TokenLayout
+from vdrive_eval.model.vla import VLA, CompactVLA, TokenLayout, VLABatch
 
 
 def downsample(image: torch.Tensor, factor: int) -> torch.Tensor:
@@ -103,13 +104,37 @@ class SceneTokenizer(nn.Module):
         return self.model.encode(downsample(image, self.factor), traj)
 
 
-def build_vla(cfg: dict, image_shape, n_codes: int, codebook_size: int, horizon: int) -> CompactVLA:
+def build_compact_vla(cfg: dict, layout: TokenLayout, image_shape) -> CompactVLA:
+    """``vla.kind: compact``: the built-in :class:`~vdrive_eval.model.vla.CompactVLA`."""
+    v = cfg["vla"]
+    return CompactVLA(layout, tuple(image_shape), v["patch"], v["d_model"], v["layers"], v["heads"], v["dropout"],
+                      ego_status_dim=3 if v["ego_status"] else 0)
+
+
+def build_hf_vla(cfg: dict, layout: TokenLayout, image_shape) -> nn.Module:
+    """``vla.kind: hf``: a Hugging Face vision-language model built from ``vla.hf`` (no download)
+    behind :class:`~vdrive_eval.model.hf_adapter.HFVLA` (needs the ``hf`` extra)."""
+    from vdrive_eval.model.hf_adapter import build_from_config  # noqa: PLC0415 (transformers only when asked for)
+
+    return build_from_config(cfg["vla"]["hf"], layout, frames=n_frames(cfg), channels=image_shape[0] // n_frames(cfg))
+
+
+#: ``vla.kind`` -> ``builder(cfg, layout, image_shape [F*C, H, W] of the VLA's input)``; every builder
+#: returns a ``torch.nn.Module`` implementing the :class:`~vdrive_eval.model.vla.VLA` protocol
+VLA_BUILDERS: dict[str, Callable[[dict, TokenLayout, tuple], nn.Module]] = {
+    "compact": build_compact_vla, "hf": build_hf_vla}
+
+
+def build_vla(cfg: dict, image_shape, n_codes: int, codebook_size: int, horizon: int) -> VLA:
+    """The one VLA factory: the implementation named by ``vla.kind`` (:data:`VLA_BUILDERS`) for the
+    run's token layout and input shape (frames stacked, ``vla.image_downsample`` applied)."""
     v = cfg["vla"]
     c, h, w = image_shape
     f = v["image_downsample"]
-    return CompactVLA(token_layout(cfg, n_codes, codebook_size, horizon), (c * n_frames(cfg), h // f, w // f), v["patch"],
-                      v["d_model"], v["layers"], v["heads"], v["dropout"],
-                      ego_status_dim=3 if v["ego_status"] else 0)
+    kind = v["kind"]
+    if kind not in VLA_BUILDERS:
+        raise input_error(f"config key 'vla.kind' is {kind!r}: expected {', '.join(VLA_BUILDERS)}")
+    return VLA_BUILDERS[kind](cfg, token_layout(cfg, n_codes, codebook_size, horizon), (c * n_frames(cfg), h // f, w // f))
 
 
 #: scale of (speed m/s, acceleration m/s^2, yaw rate rad/s) before the VLA's ego-status token
@@ -128,7 +153,7 @@ class Models:
 
     cfg: dict
     tokenizer: Any = None
-    vla: CompactVLA | None = None
+    vla: VLA | None = None
     policy: DiffusionQL | None = None
     refiner: nn.Module | None = None
 
@@ -153,17 +178,22 @@ def encode(tokenizer, images: np.ndarray, trajs: np.ndarray, device, batch: int 
     return torch.cat(out).long()
 
 
+def vla_batch(data: ModelData, cfg: dict, device, sl=slice(None), hist: np.ndarray | None = None) -> VLABatch:
+    """The VLA's inputs (:class:`~vdrive_eval.model.vla.VLABatch`) of the samples ``sl`` of ``data``."""
+    hist = frame_index(data, cfg) if hist is None else hist
+    image = downsample(as_tensor(stack_frames(data.image, hist[sl]), device), cfg["vla"]["image_downsample"])
+    return VLABatch(image, as_tensor(data.prev_action[sl], device), as_tensor(data.prev_command[sl], device),
+                    ego_status_input(data, cfg, device, sl))
+
+
 @torch.no_grad()
-def vla_predict(vla: CompactVLA, data: ModelData, cfg: dict, device, batch: int = 64):
-    f = cfg["vla"]["image_downsample"]
+def vla_predict(vla: VLA, data: ModelData, cfg: dict, device, batch: int = 64):
+    """The VLA's constrained decoding (``VLA.decode``) of every sample, as tensors by field."""
     hist = frame_index(data, cfg)
     outs = []
     vla.eval()
     for s in range(0, len(data), batch):
-        sl = slice(s, s + batch)
-        outs.append(vla.predict(downsample(as_tensor(stack_frames(data.image, hist[sl]), device), f),
-                                as_tensor(data.prev_action[sl], device), as_tensor(data.prev_command[sl], device),
-                                ego_status_input(data, cfg, device, sl)))
+        outs.append(vla.decode(vla_batch(data, cfg, device, slice(s, s + batch), hist)))
     return {k: torch.cat([getattr(o, k) for o in outs]) for k in ("codes", "action", "command", "trajectory")}
 
 

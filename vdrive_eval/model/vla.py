@@ -7,14 +7,31 @@ Interface (the paper's VLA equation)::
 
     (z_seg^t, u^t, n^t, c^t) = VLA(I^{t-1}, u^{t-1}, n^{t-1})
 
-:class:`VLA` is a Protocol with ``predict(image [B,C,H,W] float in [0,1], prev_action [B,3],
-prev_command [B,3] one-hot) -> VLAOutput`` so that a large vision-language model (the paper's
-InternVL3-8B with the codes added to its tokenizer) can plug in. A VLA that is to be fine-tuned by
-DPO also offers ``log_likelihood(image, prev_action, prev_command, tokens) -> [B]``. With the
+:class:`VLA` is the plug-in point: the training stages (:mod:`vdrive_eval.model.stages.vla`), the
+reward dataset and inference use nothing of a VLA but this Protocol (and ``torch.nn.Module``'s
+``parameters`` / ``train`` / ``eval`` / ``to`` / ``state_dict`` / ``load_state_dict``), and
+:func:`vdrive_eval.model.models.build_vla` picks the implementation from the config key
+``vla.kind``. Inputs are one :class:`VLABatch`: ``image [B, C, H, W]`` float in [0, 1],
+``prev_action [B, 3]``, ``prev_command [B, 3]`` one-hot, optional ``ego_status``. With the
 ``data.history_frames`` config key F > 1, ``image`` is ``[B, F*C, H, W]``: the current frame and the
 F - 1 previous ones of the scene stacked on the channels (:func:`vdrive_eval.model.models.stack_frames`).
+A VLA offers
+
+* ``layout``: its :class:`TokenLayout` (the output tokens, below);
+* ``score(batch, outputs, sigma_bins)``: teacher-forced log-probabilities ``[B, L]`` of each output
+  token sequence in ``outputs`` (each token normalised over its slot's id range) and, unless
+  ``sigma_bins`` is None, the pre-training loss of ``outputs[0]`` against
+  :meth:`TokenLayout.soft_targets` (:class:`TokenScores`), all from one pass where the model can
+  (so DPO's chosen, rejected and SFT terms share one forward);
+* ``token_loss(batch, targets, sigma_bins)`` and ``log_likelihood(batch, tokens) -> [B]`` (sum of
+  the token log-probs), the same numbers as ``score``;
+* ``reference_log_likelihood(batch, tokens) -> [B]`` without gradients: DPO's frozen reference,
+  the model as it was at the last ``start_preference_stage()`` (a frozen copy for
+  :class:`CompactVLA`, the adapter-disabled weights for the Hugging Face adapter, no second copy);
+* ``decode(batch) -> VLAOutput``: constrained decoding, each slot restricted to its own id range.
+
 :class:`vdrive_eval.model.hf_adapter.HFVLA` puts a ``transformers`` vision-language model behind
-this protocol.
+this protocol (``vla.kind: hf``).
 
 Output tokens (:class:`TokenLayout`), one vocabulary of V ids split into ranges, L = N + 3 + 1 + 2T
 slots in this order: N future scene codes (ids ``[0, K)``, the codebook added to the vocabulary),
@@ -27,7 +44,7 @@ for the previous action, one for the previous command, and L learned query token
 an MLP embedding of the previous action and command, a short path from them to every slot); slot
 ``l``'s logits are restricted to its own id range. Its likelihood is the sum of the L token log-probs
 (tokens are decoded in parallel, so they are conditionally independent given the input; a large
-autoregressive VLA would sum the same per-token terms). ``predict`` decodes codes and the command by
+autoregressive VLA would sum the same per-token terms). ``decode`` gives codes and the command by
 argmax and continuous values (actions, waypoints) by the expectation over the bin centres within
 ``decode_window`` bins of the most likely one (finer than a bin, and not pulled toward the middle of
 the range by a spread distribution). Pre-training may use Gaussian soft targets over neighbouring
@@ -36,8 +53,9 @@ bins (:meth:`TokenLayout.soft_targets`), which tell the model that nearby bins a
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Protocol, Sequence, runtime_checkable
 
 import torch
 import torch.nn.functional as F
@@ -65,12 +83,71 @@ class VLAOutput:
         return F.one_hot(self.command, 3).float()
 
 
+@dataclass
+class VLABatch:
+    """The inputs of one batch: ``image`` [B, F*C, H, W] in [0, 1], ``prev_action`` [B, 3],
+    ``prev_command`` [B, 3] one-hot, ``ego_status`` [B, D] or None (an extension of CompactVLA)."""
+
+    image: torch.Tensor
+    prev_action: torch.Tensor
+    prev_command: torch.Tensor
+    ego_status: torch.Tensor | None = None
+
+    def __len__(self) -> int:
+        return int(self.prev_action.shape[0])
+
+
+@dataclass
+class TokenScores:
+    """What :meth:`VLA.score` returns: ``log_probs[i]`` [B, L], the log-probability of each token of
+    ``outputs[i]`` (normalised over its slot's range); ``loss``, the soft-target cross-entropy of
+    ``outputs[0]`` (mean over slots and samples), None when not asked for."""
+
+    log_probs: tuple[torch.Tensor, ...]
+    loss: torch.Tensor | None = None
+
+    def log_likelihood(self, i: int = 0) -> torch.Tensor:
+        """Sequence log-likelihood [B] of ``outputs[i]``: the sum of its token log-probs."""
+        return self.log_probs[i].sum(-1)
+
+
 @runtime_checkable
 class VLA(Protocol):
-    """Anything that maps the current observation to the next state, actions, command and trajectory."""
+    """The VLA plug-in point (module docstring); implementations are also ``torch.nn.Module``s."""
 
-    def predict(self, image: torch.Tensor, prev_action: torch.Tensor, prev_command: torch.Tensor) -> VLAOutput:
+    layout: "TokenLayout"
+
+    def score(self, batch: VLABatch, outputs: Sequence[torch.Tensor],
+              sigma_bins: float | None = 0.0) -> TokenScores:
+        """Teacher-forced token log-probs of each of ``outputs`` (token ids [B, L] each) and the
+        pre-training loss of ``outputs[0]`` (None when ``sigma_bins`` is None)."""
         ...
+
+    def token_loss(self, batch: VLABatch, targets: torch.Tensor, sigma_bins: float = 0.0) -> torch.Tensor:
+        """Pre-training loss: cross-entropy of ``targets`` [B, L] against soft targets of
+        ``sigma_bins`` bins (0: one-hot), mean over slots and samples."""
+        ...
+
+    def log_likelihood(self, batch: VLABatch, tokens: torch.Tensor) -> torch.Tensor:
+        """Sequence log-likelihood [B] of ``tokens`` [B, L] (with gradients)."""
+        ...
+
+    def reference_log_likelihood(self, batch: VLABatch, tokens: torch.Tensor) -> torch.Tensor:
+        """Sequence log-likelihood [B] under the frozen reference (no gradients)."""
+        ...
+
+    def start_preference_stage(self) -> None:
+        """Freeze the model as it is now as the reference of :meth:`reference_log_likelihood`."""
+        ...
+
+    def decode(self, batch: VLABatch) -> VLAOutput:
+        """Constrained decoding (each slot within its own id range) to codes, action, command, trajectory."""
+        ...
+
+
+def is_vla(model) -> bool:
+    """True when ``model`` is a ``torch.nn.Module`` with every method of the :class:`VLA` protocol."""
+    return isinstance(model, nn.Module) and isinstance(model, VLA)
 
 
 @dataclass(frozen=True)
@@ -248,23 +325,54 @@ class CompactVLA(nn.Module):
         logp = self.logits(image, prev_action, prev_command, ego_status).log_softmax(-1)
         return logp.gather(-1, tokens[..., None]).squeeze(-1)
 
-    def log_likelihood(self, image, prev_action, prev_command, tokens: torch.Tensor, ego_status=None) -> torch.Tensor:
-        """Sequence log-likelihood [B]: sum of the token log-probs (used by DPO)."""
-        return self.token_log_probs(image, prev_action, prev_command, tokens, ego_status).sum(-1)
+    # ------------------------------------------------------------------ the VLA protocol
 
-    def token_loss(self, image, prev_action, prev_command, tokens: torch.Tensor, ego_status=None) -> torch.Tensor:
-        """Token-generation pre-training loss: mean cross-entropy over slots and samples."""
-        return -self.token_log_probs(image, prev_action, prev_command, tokens, ego_status).mean()
+    def score(self, batch: VLABatch, outputs: Sequence[torch.Tensor], sigma_bins: float | None = 0.0) -> TokenScores:
+        """One forward pass for every output: the slots decode in parallel, so the logits do not
+        depend on the output being scored (the protocol's ``score``)."""
+        logp = self(batch.image, batch.prev_action, batch.prev_command, batch.ego_status).log_softmax(-1)
+        logp = logp.masked_fill(~self.allowed, 0.0)
+        log_probs = tuple(logp.gather(-1, t[..., None]).squeeze(-1) for t in outputs)
+        loss = None
+        if sigma_bins is not None:
+            loss = -(self.layout.soft_targets(outputs[0], sigma_bins) * logp).sum(-1).mean()
+        return TokenScores(log_probs, loss)
+
+    def token_loss(self, batch: VLABatch, targets: torch.Tensor, sigma_bins: float = 0.0) -> torch.Tensor:
+        """Token-generation pre-training loss: soft-target cross-entropy, mean over slots and samples."""
+        return self.score(batch, [targets], sigma_bins).loss
+
+    def log_likelihood(self, batch: VLABatch, tokens: torch.Tensor) -> torch.Tensor:
+        """Sequence log-likelihood [B]: sum of the token log-probs (used by DPO)."""
+        return self.score(batch, [tokens], None).log_likelihood(0)
+
+    def start_preference_stage(self) -> None:
+        """Keep a frozen copy of the weights as they are now as DPO's reference (not a submodule:
+        it is in neither ``state_dict`` nor ``parameters``)."""
+        self.__dict__["_reference"] = None  # not copied into the reference itself
+        self.__dict__["_reference"] = frozen_copy(self)
+
+    @torch.no_grad()
+    def reference_log_likelihood(self, batch: VLABatch, tokens: torch.Tensor) -> torch.Tensor:
+        ref = self.__dict__.get("_reference")
+        if ref is None:
+            raise RuntimeError("reference_log_likelihood before start_preference_stage()")
+        logp = ref.logits(batch.image, batch.prev_action, batch.prev_command, batch.ego_status).log_softmax(-1)
+        return logp.gather(-1, tokens[..., None]).squeeze(-1).sum(-1)
+
+    @torch.no_grad()
+    def decode(self, batch: VLABatch) -> VLAOutput:
+        """Argmax / windowed expectation of each slot's logits, restricted to its range (:meth:`TokenLayout.decode`)."""
+        return self.layout.decode(self.logits(batch.image, batch.prev_action, batch.prev_command, batch.ego_status))
 
     @torch.no_grad()
     def predict(self, image, prev_action, prev_command, ego_status=None) -> VLAOutput:
-        return self.layout.decode(self.logits(image, prev_action, prev_command, ego_status))
+        """:meth:`decode` of the tensors given one by one."""
+        return self.decode(VLABatch(image, prev_action, prev_command, ego_status))
 
 
 def frozen_copy(model: nn.Module) -> nn.Module:
     """A frozen reference copy (eval mode, no gradients) for DPO."""
-    import copy
-
     ref = copy.deepcopy(model).eval()
     ref.requires_grad_(False)
     return ref

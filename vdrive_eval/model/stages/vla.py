@@ -34,7 +34,7 @@ from vdrive_eval.model.models import (
     stack_frames,
 )
 from vdrive_eval.model.progress import bar_for
-from vdrive_eval.model.vla import TokenLayout, frozen_copy
+from vdrive_eval.model.vla import VLA, TokenLayout, VLABatch, is_vla
 
 
 def vla_targets(tok, data: ModelData, layout: TokenLayout, device, hist=None):
@@ -58,17 +58,37 @@ def vla_targets(tok, data: ModelData, layout: TokenLayout, device, hist=None):
 
 
 def vla_inputs(data: ModelData, cfg: dict, device):
-    """``select(idx) -> (image, prev_action, prev_command, ego_status or None)`` of the samples ``idx``."""
+    """``select(idx) -> VLABatch`` of the samples ``idx`` (image frames stacked, previous action and
+    command, the ego status or None)."""
     f = cfg["vla"]["image_downsample"]
     frames = downsample(as_tensor(data.image, device), f)
     hist = torch.as_tensor(frame_index(data, cfg), device=device)
     tensors = (as_tensor(data.prev_action, device), as_tensor(data.prev_command, device),
                ego_status_input(data, cfg, device))
 
-    def select(idx):
-        return (stack_frames(frames, hist[idx]),) + tuple(None if t is None else t[idx] for t in tensors)
+    def select(idx) -> VLABatch:
+        return VLABatch(stack_frames(frames, hist[idx]), *(None if t is None else t[idx] for t in tensors))
 
     return select
+
+
+class _Scorer(nn.Module):
+    """``forward(batch, outputs, sigma_bins) = vla.score(...)``: the call ``DistributedDataParallel``
+    wraps under torchrun (its gradient hooks need the pass to go through the wrapper's forward)."""
+
+    def __init__(self, vla: VLA):
+        super().__init__()
+        self.vla = vla
+
+    def forward(self, batch: VLABatch, outputs, sigma_bins):
+        return self.vla.score(batch, outputs, sigma_bins)
+
+
+def _check(vla) -> VLA:
+    if not is_vla(vla):
+        raise TypeError(f"{type(vla).__name__} is not a torch Module implementing the VLA protocol "
+                        "(vdrive_eval.model.vla.VLA)")
+    return vla
 
 
 def train_vla_pretrain(cfg, data, rt, progress, models: Models, seed):
@@ -76,11 +96,11 @@ def train_vla_pretrain(cfg, data, rt, progress, models: Models, seed):
     device = rt.device
     tok = models.tokenizer
     grid = code_grid(cfg, data.image_shape)
-    vla = build_vla(cfg, data.image_shape, grid[0] * grid[1], tok.config.codebook_size, data.horizon).to(device)
+    vla = _check(build_vla(cfg, data.image_shape, grid[0] * grid[1], tok.config.codebook_size, data.horizon)).to(device)
     rt.broadcast(vla)
     chosen, _ = vla_targets(tok, data, vla.layout, device, frame_index(data, cfg))
     select = vla_inputs(data, cfg, device)
-    model = rt.wrap(vla)
+    scorer = rt.wrap(_Scorer(vla))
     opt = torch.optim.AdamW(vla.parameters(), lr=pcfg["lr"], weight_decay=pcfg["weight_decay"])
     loader = rt.loader(len(data), pcfg["batch_size"], True, seed)
     total = pcfg["epochs"] * len(loader)
@@ -91,16 +111,15 @@ def train_vla_pretrain(cfg, data, rt, progress, models: Models, seed):
         rt.set_epoch(loader, epoch)
         for idx in loader:
             idx = idx.to(device)
-            logp = model(*select(idx)).log_softmax(-1).masked_fill(~vla.allowed, 0.0)
-            target = vla.layout.soft_targets(chosen[idx], pcfg["label_sigma_bins"])
-            loss = -(target * logp).sum(-1).mean()
+            scores = scorer(select(idx), [chosen[idx]], pcfg["label_sigma_bins"])
+            loss = scores.loss
             opt.zero_grad()
             loss.backward()
             nn.utils.clip_grad_norm_(vla.parameters(), 1.0)
             opt.step()
             sched.step()
             rows.append({"step": step, "epoch": epoch, "token_ce": loss.item(),
-                         "token_nll": -logp.gather(-1, chosen[idx][..., None]).mean().item()})
+                         "token_nll": -scores.log_probs[0].mean().item()})
             bar.step(loss.item())
             step += 1
     vla.eval()
@@ -110,15 +129,15 @@ def train_vla_pretrain(cfg, data, rt, progress, models: Models, seed):
 def train_vla_finetune(cfg, data, rt, progress, models: Models, seed):
     fcfg = cfg["finetune"]
     device = rt.device
-    vla = models.vla
+    vla = _check(models.vla)
     usable = np.flatnonzero(data.has_risky) if cfg["data"]["use_risky"] else np.zeros(0, np.int64)
     if not fcfg["enabled"] or len(usable) == 0:
         reason = "disabled in the config" if not fcfg["enabled"] else "no risky counterfactual scenes"
         return {"state_dict": vla.state_dict(), "skipped": reason}, [{"step": 0, "note": f"skipped: {reason}"}], vla
     chosen, rejected = vla_targets(models.tokenizer, data, vla.layout, device, frame_index(data, cfg))
     select = vla_inputs(data, cfg, device)
-    ref = frozen_copy(vla)
-    model = rt.wrap(vla)
+    vla.start_preference_stage()  # the reference: the pre-trained VLA (before the optimiser: it may swap parameters)
+    scorer = rt.wrap(_Scorer(vla))
     opt = torch.optim.AdamW(vla.parameters(), lr=fcfg["lr"], weight_decay=0.0)
     loader = rt.loader(len(usable), fcfg["batch_size"], True, seed)
     usable_t = torch.as_tensor(usable, device=device)
@@ -128,17 +147,14 @@ def train_vla_finetune(cfg, data, rt, progress, models: Models, seed):
         rt.set_epoch(loader, epoch)
         for j in loader:
             idx = usable_t[j.to(device)]
-            inputs = select(idx)
-            logp = model(*inputs).log_softmax(-1).masked_fill(~vla.allowed, 0.0)
-            lp_c = logp.gather(-1, chosen[idx][..., None]).squeeze(-1)
-            lp_r = logp.gather(-1, rejected[idx][..., None]).squeeze(-1)
-            with torch.no_grad():
-                ref_logp = ref.logits(*inputs).log_softmax(-1)
-                ref_c = ref_logp.gather(-1, chosen[idx][..., None]).squeeze(-1).sum(-1)
-                ref_r = ref_logp.gather(-1, rejected[idx][..., None]).squeeze(-1).sum(-1)
-            out = dpo_loss(lp_c.sum(-1), lp_r.sum(-1), ref_c, ref_r, fcfg["beta"])
-            # the pre-training token loss on the chosen output keeps its likelihood from drifting
-            sft = -(vla.layout.soft_targets(chosen[idx], cfg["pretrain"]["label_sigma_bins"]) * logp).sum(-1).mean()
+            batch = select(idx)
+            # one pass: both outputs' log-likelihoods and the pre-training token loss of the chosen one,
+            # which keeps its likelihood from drifting
+            scores = scorer(batch, [chosen[idx], rejected[idx]], cfg["pretrain"]["label_sigma_bins"])
+            ref_c = vla.reference_log_likelihood(batch, chosen[idx])
+            ref_r = vla.reference_log_likelihood(batch, rejected[idx])
+            out = dpo_loss(scores.log_likelihood(0), scores.log_likelihood(1), ref_c, ref_r, fcfg["beta"])
+            sft = scores.loss
             loss = out.loss + fcfg["sft_weight"] * sft
             opt.zero_grad()
             loss.backward()

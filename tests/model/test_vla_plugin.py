@@ -1,0 +1,195 @@
+"""The VLA plug-in point: the pipeline's stages (VLA pre-training, DPO fine-tuning, the reward
+dataset's VLA pairs, the policy and refinement stages' VLA predictions) and inference use a VLA only
+through the :class:`~vdrive_eval.model.vla.VLA` protocol, and ``vla.kind`` picks it in one factory.
+
+Two VLAs other than CompactVLA go through the same stage code: a minimal fake written here against
+the protocol alone (no ``forward``, ``logits``, ``allowed``, ``predict``, ...), and the Hugging Face
+adapter over a tiny randomly initialised LLaVA built from the config's ``vla.hf`` section (no
+download)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from torch import nn  # noqa: E402
+
+from vdrive_eval.errors import InputError  # noqa: E402
+from vdrive_eval.model import config as config_mod  # noqa: E402
+from vdrive_eval.model import models as models_mod  # noqa: E402
+from vdrive_eval.model import pipeline  # noqa: E402
+from vdrive_eval.model.data import random_model_data  # noqa: E402
+from vdrive_eval.model.vla import VLA, CompactVLA, TokenScores, VLABatch, VLAOutput, is_vla  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+class FakeVLA(nn.Module):
+    """Per-slot logits from a linear map of the pooled image and the previous action and command;
+    implements the VLA protocol and nothing else (calling the module itself raises)."""
+
+    calls: dict[str, int] = {}
+
+    def __init__(self, layout, image_shape):
+        super().__init__()
+        self.layout = layout
+        self.lin = nn.Linear(image_shape[0] + 6, layout.length * layout.vocab_size)
+        self.register_buffer("mask", layout.allowed_mask(), persistent=False)
+        self.__dict__["frozen"] = None
+
+    def _count(self, name):
+        FakeVLA.calls[name] = FakeVLA.calls.get(name, 0) + 1
+
+    def _logp(self, lin, batch):
+        x = torch.cat([batch.image.mean((2, 3)), batch.prev_action, batch.prev_command], dim=1)
+        z = lin(x).view(len(batch), self.layout.length, self.layout.vocab_size)
+        return z.masked_fill(~self.mask, float("-inf")).log_softmax(-1)
+
+    def score(self, batch, outputs, sigma_bins=0.0):
+        self._count("score")
+        logp = self._logp(self.lin, batch).masked_fill(~self.mask, 0.0)
+        lps = tuple(logp.gather(-1, t[..., None]).squeeze(-1) for t in outputs)
+        loss = None if sigma_bins is None else -(self.layout.soft_targets(outputs[0], sigma_bins) * logp).sum(-1).mean()
+        return TokenScores(lps, loss)
+
+    def token_loss(self, batch, targets, sigma_bins=0.0):
+        return self.score(batch, [targets], sigma_bins).loss
+
+    def log_likelihood(self, batch, tokens):
+        return self.score(batch, [tokens], None).log_likelihood(0)
+
+    def start_preference_stage(self):
+        self._count("start_preference_stage")
+        frozen = nn.Linear(self.lin.in_features, self.lin.out_features)
+        frozen.load_state_dict(self.lin.state_dict())
+        self.__dict__["frozen"] = frozen.requires_grad_(False)
+
+    @torch.no_grad()
+    def reference_log_likelihood(self, batch, tokens):
+        self._count("reference_log_likelihood")
+        return self._logp(self.__dict__["frozen"], batch).gather(-1, tokens[..., None]).squeeze(-1).sum(-1)
+
+    @torch.no_grad()
+    def decode(self, batch):
+        self._count("decode")
+        out = self.layout.decode(self._logp(self.lin, batch))
+        return VLAOutput(out.codes, out.action, out.command, out.trajectory)
+
+    def forward(self, *args, **kwargs):
+        raise AssertionError("a stage called the VLA module itself, not a protocol method")
+
+
+def test_vla_kind_selects_the_implementation_in_one_factory():
+    cfg = pipeline.load_config("tiny")
+    assert cfg["vla"]["kind"] == "compact"
+    vla = pipeline.build_vla(cfg, (3, 32, 64), 8, 16, 6)
+    assert isinstance(vla, CompactVLA) and is_vla(vla)
+    with pytest.raises(InputError, match="config key 'vla.kind' is 'gpt': expected compact, hf"):
+        pipeline.load_config("tiny", {"vla": {"kind": "gpt"}})
+    with pytest.raises(InputError, match="'vla.kind' is 'hf': the Hugging Face adapter takes no ego-status"):
+        pipeline.load_config("tiny", {"vla": {"kind": "hf", "ego_status": True}})
+    with pytest.raises(InputError, match=r"'vla.hf.text_hidden' \(30\) must be a multiple of 'vla.hf.text_heads' \(4\)"):
+        pipeline.load_config("tiny", {"vla": {"kind": "hf", "hf": {"text_hidden": 30}}})
+    assert not is_vla(nn.Linear(2, 2))
+
+
+def test_every_stage_and_inference_run_a_vla_that_only_implements_the_protocol(tmp_path, monkeypatch):
+    monkeypatch.setitem(models_mod.VLA_BUILDERS, "fake", lambda cfg, layout, shape: FakeVLA(layout, shape))
+    monkeypatch.setattr(config_mod, "VLA_KINDS", (*config_mod.VLA_KINDS, "fake"))
+    monkeypatch.setattr(FakeVLA, "calls", {})
+    cfg = pipeline.load_config("tiny", {"vla": {"kind": "fake"}})
+    data = random_model_data(48)
+    summary = pipeline.train(cfg, data, tmp_path / "run", device="cpu", progress=False)
+    assert all(v == "trained" for v in summary["stages"].values()), summary["stages"]
+    calls = dict(FakeVLA.calls)
+    # pre-training 2 epochs x 3 batches; fine-tuning one pass over the risky samples; the reward
+    # dataset's and the refinement stage's VLA predictions decode once each (48 samples, one batch)
+    n_ft = math.ceil(int(data.has_risky.sum()) / cfg["finetune"]["batch_size"])
+    assert calls["score"] == 2 * 3 + n_ft
+    assert calls["start_preference_stage"] == 1 and calls["reference_log_likelihood"] == 2 * n_ft
+    assert calls["decode"] == 2
+    state = torch.load(tmp_path / "run" / "vla_finetune.pt", weights_only=True)["state_dict"]
+    assert set(state) == {"lin.weight", "lin.bias"}  # the reference copy is no part of the checkpoint
+    rows = (tmp_path / "run" / "losses" / "vla_finetune.csv").read_text().splitlines()
+    assert float(rows[1].split(",")[rows[0].split(",").index("dpo")]) == pytest.approx(math.log(2), abs=1e-6)  # dpo: policy == reference at the start
+    # inference loads the fake through the same factory and predicts every sample
+    FakeVLA.calls.clear()
+    val = random_model_data(12, seed=1)
+    preds = pipeline.predict_split(tmp_path / "run", val)
+    assert len(preds) == 12 and FakeVLA.calls == {"decode": 1}
+    assert isinstance(pipeline.load_run(tmp_path / "run").models.vla, FakeVLA)
+
+
+hf_needed = pytest.mark.skipif(
+    any(__import__("importlib").util.find_spec(m) is None for m in ("transformers", "peft")),
+    reason="the hf extra (transformers, peft) is not installed")
+
+
+@hf_needed
+def test_the_hugging_face_vla_trains_and_predicts_through_the_same_stages(tmp_path):
+    from vdrive_eval.model.hf_adapter import HFVLA
+    from vdrive_eval.model.models import code_grid, vla_batch
+    from vdrive_eval.model.stages.vla import vla_targets
+
+    cfg = pipeline.load_config("tiny", {"vla": {"kind": "hf"}, "policy": {"iterations": 5}, "refine": {"epochs": 1}})
+    data = random_model_data(32)
+    run = tmp_path / "hf"
+    summary = pipeline.train(cfg, data, run, device="cpu", progress=False)
+    assert all(v == "trained" for v in summary["stages"].values()), summary["stages"]
+
+    grid = code_grid(cfg, data.image_shape)
+    n_codes, k = grid[0] * grid[1], cfg["tokenizer"]["model"]["codebook_size"]
+    torch.manual_seed(cfg["seed"] * 1000 + 1)  # vla_pretrain's seed: the factory's first draws are the initial weights
+    init = pipeline.build_vla(cfg, data.image_shape, n_codes, k, data.horizon).state_dict()
+    pre = torch.load(run / "vla_pretrain.pt", weights_only=True)["state_dict"]
+    fin = torch.load(run / "vla_finetune.pt", weights_only=True)["state_dict"]
+    assert pre.keys() == init.keys() == fin.keys()
+    lora_b = [n for n in init if "lora_B" in n]
+    frozen = [n for n in init if "vision_tower" in n or ".mlp." in n]
+    assert lora_b and frozen
+    assert all(not init[n].any() for n in lora_b)  # LoRA starts at zero ...
+    assert all(pre[n].abs().sum() > 0 for n in lora_b)  # ... pre-training moved it
+    assert all(torch.equal(pre[n], init[n]) for n in frozen)  # and nothing frozen
+    q = next(n for n in init if "q_proj.base_layer.weight" in n)
+    assert torch.equal(pre[q], init[q]) and not torch.equal(fin[q], pre[q])  # fine-tuning merged the pre-training
+
+    # the DPO stage's reference is the pre-trained VLA: the first step starts at log 2 ...
+    rows = (run / "losses" / "vla_finetune.csv").read_text().splitlines()
+    head, first = rows[0].split(","), rows[1].split(",")
+    assert float(first[head.index("dpo")]) == pytest.approx(math.log(2), abs=1e-5)
+    pre_ce = (run / "losses" / "vla_pretrain.csv").read_text().splitlines()
+    assert float(pre_ce[-1].split(",")[2]) < float(pre_ce[1].split(",")[2])  # pre-training lowered its loss
+
+    # ... and the saved fine-tuned VLA, loaded fresh, with its adapter disabled is the saved pre-trained one
+    loaded = pipeline.load_run(run)
+    vla = loaded.models.vla
+    assert isinstance(vla, HFVLA) and isinstance(vla, VLA)
+    pretrained = pipeline.load_models(cfg, pipeline.RunDir(run), data.image_shape, data.horizon, "cpu",
+                                      ["tokenizer", "vla_pretrain"])
+    batch = vla_batch(data, cfg, "cpu", slice(0, 8))
+    chosen, _ = vla_targets(pretrained.tokenizer, data.subset(range(8)), vla.layout, "cpu",
+                            models_mod.frame_index(data.subset(range(8)), cfg))
+    with torch.no_grad():
+        ref = vla.reference_log_likelihood(batch, chosen)
+        assert torch.allclose(ref, pretrained.vla.log_likelihood(batch, chosen), atol=1e-4)
+        assert not torch.allclose(vla.log_likelihood(batch, chosen), ref, atol=1e-4)  # DPO moved the policy
+
+    val = random_model_data(6, seed=1)
+    preds = pipeline.predict(loaded, val)
+    again = pipeline.predict(pipeline.load_run(run), val)
+    assert len(preds) == 6 and preds == again
+    layout = vla.layout
+    out = vla.decode(vla_batch(val, cfg, "cpu"))
+    lo, hi = layout.value_ranges()[3]
+    assert out.codes.shape == (6, layout.n_codes) and ((out.codes >= 0) & (out.codes < k)).all()
+    assert ((out.trajectory[:, 0, 0] >= lo) & (out.trajectory[:, 0, 0] <= hi)).all()
+    assert isinstance(VLABatch, type)
