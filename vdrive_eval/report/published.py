@@ -9,9 +9,10 @@ toolkit's protocol preset that reproduces that convention (empty when none does)
 
 Tables: ``openloop`` (Table 1), ``closedloop`` (Table 2), ``multiability`` (Table 3),
 ``ablation-dataset`` (Table 4a) and ``ablation-refinement`` (Table 4b), from the VDRive paper; and
-``openloop-protocols``: open-loop rows that other papers publish under the conventions used since 2024
-(SparseDrive's README, each row with its source table and convention), which ``table openloop
---protocol-rows`` adds below Table 1's.
+``openloop-protocols``: open-loop rows that other papers and repositories publish under the conventions
+used since 2024 (SparseDrive's, BEV-Planner's and OmniDrive's map-aware metrics, VAD's; each row with its
+source, the place in it, its convention and the :data:`DETAILS` columns, and the map rate where the source
+prints one), which ``table openloop --protocol-rows`` adds below Table 1's.
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ from vdrive_eval.errors import input_error
 TABLES: dict[str, tuple[str, tuple[str, ...]]] = {
     "openloop": ("openloop_nuscenes.csv", tuple(m.key for m in catalogue.headline_openloop_metrics())),
     # not the VDRive paper's: rows other papers publish under the protocols used since 2024
-    "openloop-protocols": ("openloop_protocols.csv", tuple(m.key for m in catalogue.headline_openloop_metrics())),
+    "openloop-protocols": ("openloop_protocols.csv", tuple(m.key for m in catalogue.headline_openloop_metrics())
+                           + tuple(m.key for m in catalogue.family("intersection").metrics())),
     "closedloop": ("closedloop_bench2drive.csv", ("avg_l2_m", "driving_score", "success_rate_pct", "efficiency",
                                                  "comfortness")),
     "multiability": ("multiability_bench2drive.csv", ("merging_pct", "overtaking_pct", "emergency_brake_pct",
@@ -42,6 +44,25 @@ TABLES: dict[str, tuple[str, tuple[str, ...]]] = {
 }
 UNKNOWN = "unknown"
 _BOOL = {"true": True, "false": False}
+#: text columns a table may carry beside the convention (``openloop-protocols`` does), each with the values
+#: it may take (None: free text). ``ego_status``: where the method feeds the ego status, as its source states
+#: it (empty: the source does not say); ``horizon_rule``: how the source reduces the steps up to each horizon
+#: (``mean-to-horizon``: every metric at k s is the mean of its per-step values over steps 1..2k;
+#: ``l2-mean-to-horizon,rates-any-step``: L2 so, a rate counts a sample when any step up to k s collides or
+#: leaves; ``at-horizon``: the value at step 2k); ``avg_rule``: whether the source's Avg is the mean of its
+#: three horizons; ``intersection_definition``: what the row's Int. columns count; ``source_note``: where
+#: sources disagree or what the source leaves open.
+DETAILS: dict[str, tuple[str, ...] | None] = {
+    "ego_status": ("", "none", "bev", "planner", "bev+planner"),
+    "horizon_rule": ("mean-to-horizon", "l2-mean-to-horizon,rates-any-step", "at-horizon", UNKNOWN),
+    "avg_rule": ("mean-of-horizons", UNKNOWN),
+    "intersection_definition": ("", "road-boundary", "off-drivable-area"),
+    "source_note": None,
+}
+#: what a row's Int. columns count, by its ``intersection_definition``
+INTERSECTION_TEXT = {"road-boundary": "steps where the ego footprint crosses a road boundary (BEV-Planner)",
+                     "off-drivable-area": "steps where the ego footprint leaves the drivable area, samples already "
+                                          "off it at t = 0 not counted (OmniDrive)"}
 
 
 @dataclass(frozen=True)
@@ -57,6 +78,8 @@ class PublishedRow:
     convention_note: str
     values: dict[str, float | None]
     flags: dict[str, bool] = field(default_factory=dict)
+    #: the :data:`DETAILS` columns the table carries (absent from the tables that have none)
+    details: dict[str, str] = field(default_factory=dict)
 
     @property
     def bibtex(self) -> str:
@@ -65,7 +88,7 @@ class PublishedRow:
     def to_dict(self) -> dict[str, Any]:
         return {"table": self.table, "method": self.method, "cite_key": self.cite_key,
                 "source_table": self.source_table, "convention": self.convention, "protocol": self.protocol,
-                "convention_note": self.convention_note, **self.flags, "values": dict(self.values)}
+                "convention_note": self.convention_note, **self.flags, **self.details, "values": dict(self.values)}
 
 
 def _data_text(name: str) -> str:
@@ -89,10 +112,16 @@ def _load(table: str) -> tuple[PublishedRow, ...]:
         where = f"published/{fname}: row {i + 1}"
         values = {c: _number(rec[c], f"{where}: {c}") for c in columns}
         flags = {k: _BOOL[rec[k]] for k in ("expert_distillation", "is_ours") if k in rec}
+        details = {}
+        for k, allowed in DETAILS.items():
+            if k in rec:
+                if allowed is not None and rec[k] not in allowed:
+                    raise input_error(f"{rec[k]!r} is not one of {', '.join(map(repr, allowed))}", f"{where}: {k}")
+                details[k] = rec[k]
         rows.append(PublishedRow(table=table, method=rec["method"], cite_key=rec["cite_key"],
                                  source_table=rec["source_table"], convention=rec["convention"] or UNKNOWN,
                                  protocol=rec.get("protocol") or None, convention_note=rec["convention_note"],
-                                 values=values, flags=flags))
+                                 values=values, flags=flags, details=details))
     return tuple(rows)
 
 
@@ -156,8 +185,11 @@ def render_published(tables: list[str], fmt: str = "table") -> str:
             cols += [tm.Column(k, k, digits=2) for k in TABLES[t][1]]
             rows = [tm.Row(r.method, {"cite": r.cite_key, "convention": r.convention, **r.values}, rank_group=None)
                     for r in trs]
-            parts.append((f"{t}: {trs[0].source_table}", tm.Table(t, "", "", cols, rows, first_header="method")))
-            parts += [f"  {r.method}: {r.convention}: {r.convention_note}" for r in trs]
+            sources = list(dict.fromkeys(r.source_table for r in trs))
+            title = f"{t}: {sources[0]}" if len(sources) == 1 else f"{t}: rows from {len(sources)} sources, each named below"
+            parts.append((title, tm.Table(t, "", "", cols, rows, first_header="method")))
+            parts += [f"  {r.method}: {r.convention}: {r.convention_note}"
+                      + ("" if len(sources) == 1 else f" (source: {r.source_table})") for r in trs]
             parts.append("")
         return tm.terminal_text(parts)
     raise ValueError(f"unknown format {fmt!r}")

@@ -21,7 +21,7 @@ from vdrive_eval.errors import input_error
 from vdrive_eval.openloop.result import OpenLoopResult, describe_groundtruth
 from vdrive_eval import table as tm
 from vdrive_eval.report.metrics_file import headline, require_same_protocol
-from vdrive_eval.report.published import UNKNOWN, PublishedRow, bibtex, published_rows
+from vdrive_eval.report.published import INTERSECTION_TEXT, UNKNOWN, PublishedRow, bibtex, published_rows
 from vdrive_eval.table import (HTML_STYLE, Column, Row, Table, html_table, latex_escape,  # noqa: F401
                                       latex_fragment, markdown)
 
@@ -162,6 +162,9 @@ def openloop_table(methods: list[tuple[str, dict[str, Any]]], published: bool = 
     if any(r.values.get(c.key) is not None for r in rows for c in INTERSECTION_COLUMNS):
         columns = OPENLOOP_COLUMNS + INTERSECTION_COLUMNS
         defs = sorted({str(s.get("intersection_definition")) for _, s in methods if s.get("intersection_definition")})
+        if published and protocol_rows:  # the published rows' map rates, by convention
+            defs += sorted({f"{r.convention} rows: {INTERSECTION_TEXT[r.details['intersection_definition']]}"
+                            for r in published_rows("openloop-protocols") if r.details.get("intersection_definition")})
         notes = notes[:-1] + [f"Int.: {'; '.join(defs) or 'the map rate of each row'}; - where a row does not "
                               "report it."] + notes[-1:]
     return Table(name="openloop", caption=caption, label="tab:L2", columns=columns, rows=rows, notes=notes)
