@@ -53,12 +53,12 @@ RAW = {
     "VAD-Base (BEV-Planner's evaluation, no ego status)": "0.69 1.22 1.83 1.25 0.06 0.68 2.52 1.09 1.02 3.44 7.00 3.82",
     "VAD-Base (BEV-Planner's evaluation, ego status in BEV and planner)":
         "0.17 0.34 0.60 0.37 0.04 0.27 0.67 0.33 0.21 2.13 5.06 2.47",
-    "Ego-MLP (BEV-Planner's evaluation)": "0.15 0.32 0.59 0.35 0.00 0.27 0.85 0.37 0.27 2.52 6.60 2.93",
-    "BEV-Planner": "0.30 0.52 0.83 0.55 0.10 0.37 1.30 0.59 0.78 3.79 8.22 4.26",
-    "BEV-Planner++": "0.16 0.32 0.57 0.35 0.00 0.29 0.73 0.34 0.35 2.62 6.51 3.16",
-    "OmniDrive (no high-level command)": "1.15 1.96 2.84 1.98 0.80 3.12 7.46 3.79 1.66 3.86 8.26 4.59",
-    "OmniDrive": "0.40 0.80 1.32 0.84 0.04 0.46 2.32 0.94 0.93 3.65 8.28 4.29",
-    "OmniDrive++": "0.14 0.29 0.55 0.33 0.00 0.13 0.78 0.30 0.56 2.48 5.96 3.00",
+    "Ego-MLP (BEV-Planner's evaluation, ego status in the planner)": "0.15 0.32 0.59 0.35 0.00 0.27 0.85 0.37 0.27 2.52 6.60 2.93",
+    "BEV-Planner (no ego status)": "0.30 0.52 0.83 0.55 0.10 0.37 1.30 0.59 0.78 3.79 8.22 4.26",
+    "BEV-Planner++ (ego status in BEV and planner)": "0.16 0.32 0.57 0.35 0.00 0.29 0.73 0.34 0.35 2.62 6.51 3.16",
+    "OmniDrive (no ego status, no high-level command)": "1.15 1.96 2.84 1.98 0.80 3.12 7.46 3.79 1.66 3.86 8.26 4.59",
+    "OmniDrive (no ego status)": "0.40 0.80 1.32 0.84 0.04 0.46 2.32 0.94 0.93 3.65 8.28 4.29",
+    "OmniDrive++ (ego status in BEV and planner)": "0.14 0.29 0.55 0.33 0.00 0.13 0.78 0.30 0.56 2.48 5.96 3.00",
 }
 # conventions without a preset (each row says why in its note)
 NO_PRESET = {"sparsedrive-paper"}
@@ -114,9 +114,10 @@ def test_each_convention_names_an_existing_preset_that_computes_it():
 
 def test_the_issue_rows_are_there_with_their_ego_status():
     rows = _rows()
-    assert (rows["BEV-Planner"].details["ego_status"], rows["BEV-Planner++"].details["ego_status"]) == \
-        ("none", "bev+planner")
-    assert rows["BEV-Planner"].convention == "bev-planner" and rows["OmniDrive"].convention == "omnidrive"
+    without, with_ego = rows["BEV-Planner (no ego status)"], rows["BEV-Planner++ (ego status in BEV and planner)"]
+    assert (without.details["ego_status"], with_ego.details["ego_status"]) == ("none", "bev+planner")
+    assert without.convention == with_ego.convention == "bev-planner"
+    assert rows["OmniDrive (no ego status)"].convention == "omnidrive"
     assert rows["DiffusionDrive"].protocol == "sparsedrive" and rows["SparseDrive-S (released code)"].protocol == "sparsedrive"
     # the same method with and without ego status under one convention: both rows kept apart
     assert rows["UniAD (BEV-Planner's evaluation, no ego status)"].details["ego_status"] == "none"
@@ -125,7 +126,7 @@ def test_the_issue_rows_are_there_with_their_ego_status():
 
 # rows whose printed Avg is not the mean of their printed 1/2/3 s values to the rounding of four printed
 # numbers (each within 0.005 of its true value): kept as printed, flagged here and in the row's source_note
-AVG_NOT_MEAN = {("Ego-MLP (BEV-Planner's evaluation)", "intersection")}
+AVG_NOT_MEAN = {("Ego-MLP (BEV-Planner's evaluation, ego status in the planner)", "intersection")}
 # rows whose convention does not state Avg = mean (avg_rule unknown) and whose Avg is off the mean by more
 # than one rounding step (0.005): consistent with a mean of unrounded values, but not checkable
 AVG_UNSTATED_OFF = {("SparseDrive-B (paper)", "collision"), ("VAD (SparseDrive paper's evaluation)", "collision")}
@@ -190,11 +191,9 @@ def test_published_json_and_text_carry_the_details_and_sources():
 
     run = CliRunner().invoke(main, ["published", "--table", TABLE, "--format", "json"])
     assert run.exit_code == 0, run.output
-    rows = {r["method"]: r for r in json.loads(run.output)["rows"]}
-    assert rows["OmniDrive++"]["ego_status"] == "bev+planner"
-    assert rows["OmniDrive++"]["intersection_definition"] == "off-drivable-area"
-    assert rows["OmniDrive++"]["values"]["intersection_avg_pct"] == 3.0
-    assert "2405.01533v1 Table 5" in rows["OmniDrive++"]["source_table"]
+    row = {r["method"]: r for r in json.loads(run.output)["rows"]}["OmniDrive++ (ego status in BEV and planner)"]
+    assert row["ego_status"] == "bev+planner" and row["intersection_definition"] == "off-drivable-area"
+    assert row["values"]["intersection_avg_pct"] == 3.0 and "2405.01533v1 Table 5" in row["source_table"]
     text = CliRunner().invoke(main, ["published", "--table", TABLE]).output
     assert f"{TABLE}: rows from " in text
     assert any(ln.startswith("  MomAD: sparsedrive: ") and "(source: MomAD README (adept-thu/MomAD 7d22476)" in ln
