@@ -217,3 +217,25 @@ def test_a_detail_outside_its_vocabulary_is_refused_naming_row_and_column(monkey
             published_rows(TABLE)
     finally:
         published._load.cache_clear()
+
+
+def test_protocol_rows_are_ranked_within_their_convention():
+    """A road-boundary rate is not an off-drivable-area rate, nor one collision convention another's:
+    the best of each column is marked per convention, and the note lists the groups."""
+    from vdrive_eval.report.tables import openloop_table  # noqa: PLC0415
+
+    t = openloop_table([], published=True, protocol_rows=True)
+    col = {c.key: c for c in t.columns}
+    by = {r.label: r for r in t.rows}
+    int1 = col["intersection_1s_pct"]
+    # best Int. 1s among the bev-planner rows (UniAD with ego status, 0.20) and among the omnidrive rows
+    # (OmniDrive++, 0.56: worse than 0.20, still the best of its convention)
+    assert t.is_best(by["UniAD (BEV-Planner's evaluation, ego status in BEV and planner)"], int1)
+    assert t.is_best(by["OmniDrive++ (ego status in BEV and planner)"], int1)
+    assert not t.is_best(by["OmniDrive (no ego status)"], int1)
+    # L2 1s: DiffusionDrive (0.27) is the best sparsedrive row although VDRive's paper row (0.12) is lower
+    l2 = col["l2_1s_m"]
+    assert t.is_best(by["DiffusionDrive"], l2) and t.is_best(by["VDRive"], l2)
+    assert not t.is_best(by["MomAD"], l2)
+    assert "omnidrive: OmniDrive (no ego status, no high-level command), OmniDrive (no ego status), " \
+           "OmniDrive++ (ego status in BEV and planner)" in t.notes[-1]

@@ -155,10 +155,26 @@ def openloop_table(methods: list[tuple[str, dict[str, Any]]], published: bool = 
     pub_group = PUBLISHED_GROUP if separate else tm.ALL
     rows = (_published("openloop", proto_name, rank_group=pub_group) if published else []) + user_rows
     if published and protocol_rows:
-        rows = rows[:len(rows) - len(user_rows)] + _published("openloop-protocols", proto_name,
-                                                              rank_group=pub_group) + user_rows
+        # the protocol rows come from several metric conventions: each convention is ranked apart
+        # (a road-boundary rate is not an off-drivable-area rate), and our rows scored on the nuScenes
+        # val split join the rows of their own preset
+        proto = _published("openloop-protocols", proto_name, rank_group=pub_group)
+        for r in proto:
+            r.rank_group = f"{pub_group}:{r.convention}"
+        if not separate and any(r.convention == proto_name for r in proto):
+            for r in user_rows:
+                r.rank_group = f"{pub_group}:{proto_name}"
+        rows = rows[:len(rows) - len(user_rows)] + proto + user_rows
     columns = OPENLOOP_COLUMNS
     notes = _notes(desc, rows, separate)
+    if published and protocol_rows:
+        groups: dict[str, list[str]] = {}
+        for r in rows:
+            if r.rank_group and r.rank_group.startswith(f"{pub_group}:"):
+                groups.setdefault(r.rank_group.split(":", 1)[1], []).append(r.label)
+        notes[-1] = notes[-1].rstrip(".") + ("; the rows below Table 1's are ranked within their metric convention: "
+                                             + "; ".join(f"{conv}: {', '.join(labs)}" for conv, labs in groups.items())
+                                             + ".")
     if any(r.values.get(c.key) is not None for r in rows for c in INTERSECTION_COLUMNS):
         columns = OPENLOOP_COLUMNS + INTERSECTION_COLUMNS
         defs = sorted({str(s.get("intersection_definition")) for _, s in methods if s.get("intersection_definition")})
