@@ -91,23 +91,27 @@ def test_straight_drive_at_5_mps_gives_2_5_m_steps_in_both_frames(tmp_path, head
     np.testing.assert_allclose(s["ego_future"], [[2.5 * k, 0.0, 0.0] for k in range(1, 7)], atol=1e-9)
     assert s["ego_future_valid"] == [True] * 6
     assert s["command"] == "straight"
-    np.testing.assert_allclose(list(s["ego_status"].values()), [5.0, 0.0, 0.0, 0.0, 0.0], atol=1e-9)
+    # the ego status from the past only: all five known from the third keyframe on
+    np.testing.assert_allclose(list(ego["samples"][2]["ego_status"].values()), [5.0, 0.0, 0.0, 0.0, 0.0], atol=1e-9)
     sl = lidar["samples"][0]
     np.testing.assert_allclose(sl["ego_future"], [[0.0, 2.5 * k, math.pi / 2] for k in range(1, 7)], atol=1e-9)
-    np.testing.assert_allclose([sl["ego_status"]["vx"], sl["ego_status"]["vy"]], [0.0, 5.0], atol=1e-9)
+    sl2 = lidar["samples"][2]["ego_status"]
+    np.testing.assert_allclose([sl2["vx"], sl2["vy"]], [0.0, 5.0], atol=1e-9)
     assert sl["lidar_to_ego"] == pytest.approx({"x": LIDAR_X, "y": 0.0, "yaw": -math.pi / 2})
     assert ego["ego"] == {"length_m": 4.084, "width_m": 1.85, "footprint_offset_m": 1.486}
     assert lidar["ego"]["footprint_offset_m"] == 0.5
-    assert (ego["format"], ego["version"], ego["dt_s"], ego["horizon"]) == ("vdrive-eval/groundtruth", 2, 0.5, 6)
+    assert (ego["format"], ego["version"], ego["dt_s"], ego["horizon"]) == ("vdrive-eval/groundtruth", 3, 0.5, 6)
 
 
-def test_scene_start_past_is_extrapolated_and_flagged(tmp_path):
+def test_scene_start_past_is_zero_and_flagged(tmp_path):
+    # nothing before the scene's first keyframe is known: missing rows are [0, 0], never extrapolated
     write_tables(tmp_path, [{"name": "scene-0103", "poses": straight_poses(5)}])
     samples = build_groundtruth(tmp_path, "v1.0-mini")["samples"]
-    np.testing.assert_allclose(samples[0]["ego_past"], [[-5.0, 0.0], [-2.5, 0.0]], atol=1e-9)
+    np.testing.assert_allclose(samples[0]["ego_past"], [[0.0, 0.0], [0.0, 0.0]], atol=0)
     assert samples[0]["ego_past_valid"] == [False, False]
-    np.testing.assert_allclose(samples[1]["ego_past"], [[-5.0, 0.0], [-2.5, 0.0]], atol=1e-9)
+    np.testing.assert_allclose(samples[1]["ego_past"], [[0.0, 0.0], [-2.5, 0.0]], atol=1e-9)
     assert samples[1]["ego_past_valid"] == [False, True]
+    np.testing.assert_allclose(samples[2]["ego_past"], [[-5.0, 0.0], [-2.5, 0.0]], atol=1e-9)
     assert samples[2]["ego_past_valid"] == [True, True]
 
 
@@ -147,9 +151,14 @@ def test_ego_status_from_keyframe_differences(tmp_path):
         np.testing.assert_allclose([st["vx"], st["vy"]], [c * speed, -s * speed], atol=1e-9)
         np.testing.assert_allclose([st["ax"], st["ay"]], [c * 1.0, -s * 1.0], atol=1e-9)
         assert st["yaw_rate"] == pytest.approx(0.2)
-    # first sample: forward differences
-    assert samples[0]["ego_status"]["vx"] == pytest.approx(2.25)
-    assert samples[0]["ego_status"]["ax"] == pytest.approx(1.0)
+    # scene start (no sweeps in these tables): nothing at k = 0, no acceleration at k = 1
+    assert samples[0]["ego_status"] == dict.fromkeys(("vx", "vy", "ax", "ay", "yaw_rate"), 0.0)
+    assert samples[0]["ego_status_valid"] == dict.fromkeys(("vx", "vy", "ax", "ay", "yaw_rate"), False)
+    c, s = math.cos(0.1), math.sin(0.1)
+    st = samples[1]["ego_status"]
+    np.testing.assert_allclose([st["vx"], st["vy"], st["ax"], st["ay"]], [c * 2.25, -s * 2.25, 0.0, 0.0], atol=1e-9)
+    assert st["yaw_rate"] == pytest.approx(0.2)
+    assert samples[1]["ego_status_valid"] == {"vx": True, "vy": True, "ax": False, "ay": False, "yaw_rate": True}
 
 
 def test_agents_window_presence_nulls_late_arrival_and_first_size(tmp_path):

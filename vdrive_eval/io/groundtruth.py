@@ -5,6 +5,14 @@ keyframe; null where not annotated) and, per sample, an optional ``map`` (drivab
 boundary, dividers in the sample's frame; :mod:`vdrive_eval.io.nuscenes_map`). A version-1 file has
 neither: metrics that need them say so instead of reporting a number.
 
+Version 3 computes each sample's ``ego_status`` from time t and earlier only and adds
+``ego_status_valid`` (an object of the five status keys, true where the value could be computed from
+the past; an unavailable value is 0) and makes an ``ego_past`` row before the scene's first keyframe
+[0, 0] (``ego_past_valid`` false); this reader requires and checks those four fields in a v3 file
+(:func:`check_ego_fields`). Files of versions 1 and 2 still load with their ego fields as written
+(their rule used the next keyframes at a scene's start: forward differences, a past mirrored from the
+future); consumers take every value of theirs as available (:func:`ego_status_available`).
+
 The JSON layout is documented in METRICS.md and README.md. :func:`groundtruth_from_dict` validates
 every field (naming the file, the sample token and the field on error) and returns a
 :class:`GroundTruth` of flat numpy arrays, so that metrics run vectorised over all samples; the
@@ -31,8 +39,10 @@ from vdrive_eval.io.files import check_header
 from vdrive_eval.types import COMMANDS, Frame
 
 GT_FORMAT = "vdrive-eval/groundtruth"
-GT_VERSION = 2
-GT_VERSIONS = (1, 2)
+GT_VERSION = 3
+GT_VERSIONS = (1, 2, 3)
+#: the ego_status keys, in the order of the ego-status vector
+EGO_STATUS_KEYS = ("vx", "vy", "ax", "ay", "yaw_rate")
 
 
 @dataclass(frozen=True)
@@ -197,6 +207,41 @@ def _vec(value: Any, n: int, file: str, record: str, field: str) -> list[float]:
         got = f"length {len(value)}" if isinstance(value, list) else type(value).__name__
         raise input_error(f"expected a list of {n} numbers, got {got}", file, record, field)
     return [_num(v, file, record, field) for v in value]
+
+
+def check_ego_fields(s: dict[str, Any], file: str, record: str) -> None:
+    """Check a version-3 sample's ``ego_status`` / ``ego_status_valid`` (objects of exactly
+    EGO_STATUS_KEYS: finite numbers / booleans, an unavailable value 0) and ``ego_past`` /
+    ``ego_past_valid`` (2 rows [x, y] / 2 booleans, a row that is not valid [0, 0])."""
+    st, sv = s.get("ego_status"), s.get("ego_status_valid")
+    for name, obj in (("ego_status", st), ("ego_status_valid", sv)):
+        if not isinstance(obj, dict) or set(obj) != set(EGO_STATUS_KEYS):
+            raise input_error(f"expected an object with the keys {', '.join(EGO_STATUS_KEYS)}", file, record, name)
+    for k in EGO_STATUS_KEYS:
+        v = _num(st[k], file, record, f"ego_status.{k}")
+        if not isinstance(sv[k], bool):
+            raise input_error(f"expected true or false, got {sv[k]!r}", file, record, f"ego_status_valid.{k}")
+        if not sv[k] and v != 0:
+            raise input_error(f"is {v!r} but ego_status_valid.{k} is false (an unavailable value is 0)", file,
+                              record, f"ego_status.{k}")
+    past, pv = s.get("ego_past"), s.get("ego_past_valid")
+    if not isinstance(past, list) or len(past) != 2:
+        raise input_error("expected 2 rows [x, y] (keyframes t-2 and t-1)", file, record, "ego_past")
+    if not isinstance(pv, list) or len(pv) != 2 or not all(isinstance(v, bool) for v in pv):
+        raise input_error("expected 2 booleans", file, record, "ego_past_valid")
+    for j, row in enumerate(past):
+        xy = _vec(row, 2, file, record, f"ego_past[{j}]")
+        if not pv[j] and xy != [0.0, 0.0]:
+            raise input_error(f"is {row!r} but ego_past_valid[{j}] is false (a missing row is [0, 0])", file,
+                              record, f"ego_past[{j}]")
+
+
+def ego_status_available(s: dict[str, Any], version: int) -> list[bool]:
+    """Which of EGO_STATUS_KEYS a sample record's ``ego_status`` holds from the past: its
+    ``ego_status_valid`` in a version-3 file; all of them in versions 1 and 2 (the values as written)."""
+    if version >= 3:
+        return [s["ego_status_valid"][k] for k in EGO_STATUS_KEYS]
+    return [True] * len(EGO_STATUS_KEYS)
 
 
 _NAN3 = [math.nan, math.nan, math.nan]
@@ -487,6 +532,8 @@ def groundtruth_from_dict(raw: Any, source: str = "<ground truth>") -> GroundTru
         if not isinstance(ev, list) or len(ev) != T or not all(isinstance(v, bool) for v in ev):
             raise input_error(f"expected {T} booleans", f, rec, "ego_future_valid")
         valid[i] = ev
+        if version >= 3:
+            check_ego_fields(s, f, rec)
         agents = s.get("agents", [])
         if not isinstance(agents, list):
             raise input_error("expected a list", f, rec, "agents")
@@ -650,6 +697,7 @@ def _check_npz(header: dict, records: Any, a: dict[str, np.ndarray], path: Path)
         raise input_error(f"expected a positive integer, got {T!r}", f, field="header.horizon")
     if "source_version" in header and header["source_version"] not in GT_VERSIONS:
         raise input_error(f"version {header['source_version']!r} is not supported", f, field="header.source_version")
+    source_version = header.get("source_version", header.get("version"))
     n, m = a["tokens"].shape[0] if a["tokens"].ndim == 1 else -1, a["agent_sample"].shape[0] if a["agent_sample"].ndim == 1 else -1
     if n < 1:
         raise input_error(f"expected a non-empty list of tokens, got shape {a['tokens'].shape}", f, field="tokens")
@@ -700,6 +748,8 @@ def _check_npz(header: dict, records: Any, a: dict[str, np.ndarray], path: Path)
     for i, (r, tok) in enumerate(zip(records, a["tokens"].tolist())):
         if not isinstance(r, dict) or r.get("token") != tok:
             raise input_error(f"record {i} does not belong to sample {tok!r}", f, field="records")
+        if source_version >= 3:
+            check_ego_fields(r, f, f"sample '{tok}'")
 
 
 def shared_strings(arr: np.ndarray) -> np.ndarray:

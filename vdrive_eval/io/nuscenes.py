@@ -11,16 +11,17 @@ returns the ``vdrive-eval/groundtruth`` dict (issue 2, METRICS.md). Per keyframe
   ``ego``, pi/2 in ``lidar_top``); rows past the scene end are [0, 0, 0] with ``ego_future_valid`` false.
 - ``command``: from the last *valid* future LIDAR_TOP origin in the current LIDAR_TOP frame: ``right``
   if x >= 2 m, ``left`` if x <= -2 m, else ``straight`` (also when no step is valid), whatever ``F``.
-- ``ego_past`` [2, 2]: the frame origin at t-2 and t-1; at a scene start the missing ones are
-  extrapolated backwards at constant velocity (from the next step when t-1 is missing too; zeros in a
-  one-sample scene) and ``ego_past_valid`` says which are real.
-- ``ego_status``: ``vx, vy`` (m/s) = velocity of the frame origin in ``F``, the backward difference
-  (p(t) - p(t-1)) / (t - t_prev) of the keyframe ego poses (forward difference at a scene's first
-  sample); ``ax, ay`` (m/s^2) = second difference of the frame-origin positions over three
-  consecutive keyframes (t-2, t-1, t; else t-1, t, t+1; else t, t+1, t+2; zero when the scene has
-  fewer than 3), all expressed in ``F`` of the current sample; ``yaw_rate`` (rad/s) = wrapped change
-  of the ego heading over the same backward (else forward) difference as the velocity. Zero in a
-  one-sample scene.
+- ``ego_past`` [2, 2]: the frame origin at keyframes t-2 and t-1; a row before the scene's first
+  keyframe is [0, 0] and ``ego_past_valid`` (2 booleans) says which rows are real.
+- ``ego_status`` (from time t and earlier only; ground truth v3): ``vx, vy`` (m/s) = velocity of the
+  frame origin, the backward difference of the last two known poses; ``ax, ay`` (m/s^2) = the
+  (non-uniform) second difference of the last three; ``yaw_rate`` (rad/s) = the wrapped change of the
+  ego heading over the same pair as the velocity; all in ``F`` of the current sample. The known poses at
+  keyframe k are the scene's keyframes 0..k, preceded by the LIDAR_TOP sweeps (non-keyframe
+  ``sample_data`` along ``prev``) before its first keyframe when the dataroot has them. A value with too
+  few known poses (without sweeps: the velocity and yaw rate at a scene's first keyframe, the
+  acceleration at its first two) is 0 and ``ego_status_valid`` (an object of the same five keys) says
+  false. Nothing is mirrored from the future or extrapolated.
 - ``agents``: every instance annotated at the current keyframe or at any of the next 6 keyframes of
   the same scene, in order of first appearance: ``length_m``/``width_m`` from its first annotation in
   that window, ``present`` [x, y, yaw] of the box centre (yaw = heading of the box's length axis) or
@@ -55,7 +56,9 @@ from vdrive_eval.io.splits import scene_filter
 from vdrive_eval.types import Frame
 
 GT_FORMAT = "vdrive-eval/groundtruth"
-GT_VERSION = 2
+GT_VERSION = 3
+#: the ego_status keys, in the order of the ego-status vector
+STATUS_KEYS = ("vx", "vy", "ax", "ay", "yaw_rate")
 HORIZON = 6
 DT_S = 0.5
 COMMAND_THRESHOLD_M = 2.0
@@ -323,31 +326,85 @@ def _command(ps: _ScenePoses, k: int, valid: np.ndarray) -> str:
     return "straight"
 
 
+#: LIDAR_TOP sweeps before a scene's first keyframe that the ego status may use (velocity needs 1,
+#: acceleration 2).
+STATUS_SWEEPS = 2
+
+
+def _sweeps_before(t: _Tables, sd: dict[str, Any], t0_us: int, frame: Frame) -> tuple[np.ndarray, np.ndarray,
+                                                                                      np.ndarray]:
+    """The LIDAR_TOP sweeps (non-keyframe sample_data) just before a scene's first keyframe ``sd`` (taken at
+    ``t0_us``), walked back along ``prev`` (at most STATUS_SWEEPS; the walk stops at the chain's start, at a
+    keyframe, which belongs to another sample, or when the records carry no ``prev``), oldest first:
+    (frame origin [m, 3] and ego +x [m, 3] in global, times [m] in s). Empty for the synthetic data."""
+    t_f, fwd, ts = [], [], []
+    cur, after = sd, t0_us
+    while len(ts) < STATUS_SWEEPS and cur.get("prev", "") != "":
+        rec = t.ref("sample_data", cur, "prev", "sample_data")
+        if t.field("sample_data", rec, "is_key_frame"):
+            break
+        calib = t.ref("sample_data", rec, "calibrated_sensor_token", "calibrated_sensor")
+        channel = t.field("sensor", t.ref("calibrated_sensor", calib, "sensor_token", "sensor"), "channel")
+        if channel != LIDAR_CHANNEL:
+            raise input_error(f"the prev chain of a {LIDAR_CHANNEL} sample_data leads to a {channel} record",
+                              t.file("sample_data"), f"sample_data {cur['token']!r}", "prev")
+        stamp = t.field("sample_data", rec, "timestamp")
+        if not isinstance(stamp, int) or isinstance(stamp, bool) or stamp >= after:
+            raise input_error(f"expected an integer (microseconds) before {after}, got {stamp!r}",
+                              t.file("sample_data"), f"sample_data {rec['token']!r}", "timestamp")
+        pose = t.ref("sample_data", rec, "ego_pose_token", "ego_pose")
+        r_e = quaternion_to_matrix(np.array(t.vector("ego_pose", pose, "rotation", 4), float))
+        t_e = np.array(t.vector("ego_pose", pose, "translation", 3), float)
+        if frame == Frame.EGO:
+            t_f.append(t_e)
+        else:
+            t_f.append(r_e @ np.array(t.vector("calibrated_sensor", calib, "translation", 3), float) + t_e)
+        fwd.append(r_e[:, 0])
+        ts.append(stamp * 1e-6)
+        cur, after = rec, stamp
+    return (np.array(t_f[::-1], float).reshape(-1, 3), np.array(fwd[::-1], float).reshape(-1, 3),
+            np.array(ts[::-1], float))
+
+
 def _ego_past(ps: _ScenePoses, k: int) -> np.ndarray:
-    """[2, 2] positions of the frame origin at t-2 and t-1 in F_k (mirrored ahead at a scene's start)."""
-    p1 = ps.pos(k, k - 1) if k >= 1 else (-ps.pos(k, k + 1) if ps.n > 1 else np.zeros(2))
-    p2 = ps.pos(k, k - 2) if k >= 2 else 2 * p1
-    return np.stack([p2, p1])
+    """[2, 2] positions of the frame origin at keyframes t-2 and t-1 in F_k; [0, 0] for a keyframe
+    before the scene's first (``ego_past_valid`` false; nothing extrapolated)."""
+    past = np.zeros((2, 2))
+    for row, j in ((0, k - 2), (1, k - 1)):
+        if j >= 0:
+            past[row] = ps.pos(k, j)
+    return past
 
 
-def _ego_status(t: _Tables, ps: _ScenePoses, k: int) -> np.ndarray:
-    """(vx, vy, ax, ay, yaw_rate) in F_k from keyframe differences."""
-    if ps.n == 1:
-        return np.zeros(5)
-    a_, b_ = (k - 1, k) if k >= 1 else (k, k + 1)
-    dt = ps.ts[b_] - ps.ts[a_]
-    if dt <= 0:
+def _ego_status(t: _Tables, ps: _ScenePoses, k: int,
+                sweeps: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """((vx, vy, ax, ay, yaw_rate) in F_k, available [5]) from time t and earlier only.
+
+    The poses known at keyframe k are the scene's keyframes 0..k, preceded by ``sweeps`` (the LIDAR_TOP
+    sweeps before keyframe 0, :func:`_sweeps_before`). Velocity and yaw rate: backward difference of the
+    last two; acceleration: second difference of the last three (non-uniform steps). A value with too
+    few known poses is 0 and flagged unavailable."""
+    if k >= 1 and ps.ts[k] - ps.ts[k - 1] <= 0:
+        dt = ps.ts[k] - ps.ts[k - 1]
         raise input_error(f"timestamps do not increase along the scene ({dt * 1e6:.0f} us)",
-                          t.file("sample"), f"sample {ps.samples[b_]['token']!r}", "timestamp")
-    vel = (ps.pos(k, b_) - ps.pos(k, a_)) / dt
-    yaw_rate = float(wrap_angle(ps.heading(k, ps.forward[b_]) - ps.heading(k, ps.forward[a_])) / dt)
-    acc = np.zeros(2)
-    if ps.n >= 3:
-        c0 = max(k - 2, 0)  # (t-2, t-1, t); at k = 1 (t-1, t, t+1); at k = 0 (t, t+1, t+2)
-        q0, q1, q2 = ps.pos(k, c0), ps.pos(k, c0 + 1), ps.pos(k, c0 + 2)
-        d1, d2 = ps.ts[c0 + 1] - ps.ts[c0], ps.ts[c0 + 2] - ps.ts[c0 + 1]
-        acc = ((q2 - q1) / d2 - (q1 - q0) / d1) / ((d1 + d2) / 2)
-    return np.array([vel[0], vel[1], acc[0], acc[1], yaw_rate])
+                          t.file("sample"), f"sample {ps.samples[k]['token']!r}", "timestamp")
+    s_pos, s_fwd, s_ts = sweeps
+    pos = np.concatenate([s_pos, ps.T_f[:k + 1]])[-3:]      # the last (up to) three known poses
+    fwd = np.concatenate([s_fwd, ps.forward[:k + 1]])[-3:]
+    ts = np.concatenate([s_ts, ps.ts[:k + 1]])[-3:]
+    xy = ps.in_frame(k, pos)[:, :2]
+    out, avail = np.zeros(5), np.zeros(5, dtype=bool)
+    if len(ts) >= 2:
+        dt = ts[-1] - ts[-2]
+        out[0:2] = (xy[-1] - xy[-2]) / dt
+        h = ps.heading(k, fwd[-2:])
+        out[4] = float(wrap_angle(h[1] - h[0]) / dt)
+        avail[[0, 1, 4]] = True
+    if len(ts) >= 3:
+        d1, d2 = ts[-2] - ts[-3], ts[-1] - ts[-2]
+        out[2:4] = ((xy[-1] - xy[-2]) / d2 - (xy[-2] - xy[-3]) / d1) / ((d1 + d2) / 2)
+        avail[2:4] = True
+    return out, avail
 
 
 def _agents(ps: _ScenePoses, an: _SceneAnnotations, category_of_instance: dict[str, str], k: int,
@@ -391,6 +448,8 @@ def _scene_groundtruth(t: _Tables, scene: dict[str, Any], lidar_sd: dict[str, di
     scene_name = t.field("scene", scene, "name")
     ps = _scene_poses(t, samples, lidar_sd, frame)
     an = _scene_annotations(t, samples, anns_of_sample, category_of_instance)
+    sweeps = _sweeps_before(t, lidar_sd[samples[0]["token"]], ps.stamps[0], frame)
+    status = [_ego_status(t, ps, k, sweeps) for k in range(ps.n)]
     out = []
     for k, s in enumerate(samples):
         fut, valid = _ego_future(ps, k)
@@ -405,7 +464,8 @@ def _scene_groundtruth(t: _Tables, scene: dict[str, Any], lidar_sd: dict[str, di
             "command": _command(ps, k, valid),
             "ego_future": _round(fut, decimals), "ego_future_valid": valid.tolist(),
             "ego_past": _round(_ego_past(ps, k), decimals), "ego_past_valid": [k >= 2, k >= 1],
-            "ego_status": dict(zip(("vx", "vy", "ax", "ay", "yaw_rate"), _round(_ego_status(t, ps, k), decimals))),
+            "ego_status": dict(zip(STATUS_KEYS, _round(status[k][0], decimals))),
+            "ego_status_valid": dict(zip(STATUS_KEYS, status[k][1].tolist())),
             "agents": _agents(ps, an, category_of_instance, k, decimals),
         } | extra)
     return out

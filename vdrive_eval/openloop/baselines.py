@@ -4,10 +4,16 @@ AD-MLP (Zhai et al., 2023) showed that the ego's own state predicts nuScenes ope
 trajectories well; these baselines make that comparison available on any ground truth.
 Both return a predictions object in the canonical format, in the ground truth's frame.
 
-* ``constant_velocity``: waypoint k is ``(vx, vy) * k * dt`` from the current ``ego_status``.
+* ``constant_velocity``: waypoint k is ``(vx, vy) * k * dt`` from the current ``ego_status``; where the
+  velocity is unavailable (``ego_status_valid.vx`` false: a scene's first keyframe without a sweep
+  before it) it has no velocity to hold and predicts standing still (every waypoint at the origin).
 * ``EgoStatusMLP``: a two-hidden-layer MLP (numpy, Adam, full batch, fixed seed) from
-  ``[vx, vy, ax, ay, yaw_rate, ego_past (4), command one-hot (3)]`` to the 6 future (x, y),
-  trained on the samples with a complete future.
+  ``[vx, vy, ax, ay, yaw_rate, ego_past (4), command one-hot (3), velocity available, acceleration
+  available, ego_past_valid (2)]`` to the 6 future (x, y), trained on the samples with a complete
+  future. An unavailable value is 0 with its flag 0, so the network sees what a planner knows at t.
+
+Both use only what is known at time t: ground truth version 3 computes the ego status from t and
+earlier (:mod:`vdrive_eval.io.nuscenes`); in a version-1/2 file every value is taken as written.
 """
 
 from __future__ import annotations
@@ -18,11 +24,11 @@ from typing import Any
 import numpy as np
 
 from vdrive_eval.errors import input_error
-from vdrive_eval.io.groundtruth import GroundTruth
+from vdrive_eval.io.groundtruth import EGO_STATUS_KEYS, GroundTruth, ego_status_available
 from vdrive_eval.io.predictions import PRED_FORMAT, PRED_VERSION
 from vdrive_eval.types import COMMANDS
 
-STATUS_KEYS = ("vx", "vy", "ax", "ay", "yaw_rate")
+STATUS_KEYS = EGO_STATUS_KEYS
 
 
 def _predictions(gt: GroundTruth, traj: np.ndarray, method: str, meta: dict[str, Any]) -> dict[str, Any]:
@@ -32,7 +38,8 @@ def _predictions(gt: GroundTruth, traj: np.ndarray, method: str, meta: dict[str,
 
 
 def ego_features(gt: GroundTruth) -> np.ndarray:
-    """[N, 12] features: ego status (5), past positions (4), command one-hot (3)."""
+    """[N, 16] features: ego status (5), past positions (4), command one-hot (3), velocity available,
+    acceleration available, ego_past_valid (2); 1.0 / 0.0 for the flags."""
     rows = []
     for s in gt.samples:
         st = s.get("ego_status")
@@ -41,8 +48,13 @@ def ego_features(gt: GroundTruth) -> np.ndarray:
         past = s.get("ego_past")
         if not isinstance(past, list) or len(past) != 2:
             raise input_error("needs 2 past positions for the ego-status MLP", gt.source, f"sample '{s['token']}'", "ego_past")
+        pv = s.get("ego_past_valid", [True, True])
+        if not isinstance(pv, list) or len(pv) != 2 or not all(isinstance(v, bool) for v in pv):
+            raise input_error("expected 2 booleans", gt.source, f"sample '{s['token']}'", "ego_past_valid")
+        avail = ego_status_available(s, gt.version)
         onehot = [1.0 if s["command"] == c else 0.0 for c in COMMANDS]
-        rows.append([float(st[k]) for k in STATUS_KEYS] + [float(v) for p in past for v in p] + onehot)
+        flags = [float(avail[0] and avail[1]), float(avail[2] and avail[3])] + [float(v) for v in pv]
+        rows.append([float(st[k]) for k in STATUS_KEYS] + [float(v) for p in past for v in p] + onehot + flags)
     return np.asarray(rows, dtype=np.float64)
 
 
@@ -50,8 +62,13 @@ def constant_velocity(gt: GroundTruth) -> dict[str, Any]:
     """Constant-velocity predictions for every sample of ``gt``."""
     feats = ego_features(gt)
     steps = np.arange(1, gt.horizon + 1) * gt.dt_s
-    traj = feats[:, None, 0:2] * steps[None, :, None]
-    return _predictions(gt, traj, "Constant velocity", {"baseline": "constant_velocity"})
+    velocity = feats[:, 0:2] * feats[:, 12:13]  # 0 where the velocity is unavailable: standing still
+    traj = velocity[:, None, :] * steps[None, :, None]
+    unknown = int((feats[:, 12] == 0).sum())
+    return _predictions(gt, traj, "Constant velocity",
+                        {"baseline": "constant_velocity",
+                         # samples whose velocity is unavailable (ego_status_valid.vx false): they stand still
+                         "standing_still_no_velocity": unknown})
 
 
 @dataclass
