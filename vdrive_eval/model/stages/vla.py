@@ -1,4 +1,7 @@
-"""Stages 2 and 3: the VLA (:mod:`vdrive_eval.model.vla`).
+"""Stages 2 and 3: the VLA (:mod:`vdrive_eval.model.vla`), whichever ``vla.kind`` builds
+(:func:`~vdrive_eval.model.models.build_vla`): both stages use only the
+:class:`~vdrive_eval.model.vla.VLA` protocol (``score``, ``start_preference_stage``,
+``reference_log_likelihood``) and ``torch.nn.Module``'s parameters and state dict.
 
 ``vla_pretrain``: token-generation pre-training: cross-entropy of the chosen output tokens (future
 codes = codes of the next frame conditioned on the annotated trajectory, action, command, waypoints)
@@ -7,8 +10,10 @@ acceleration / yaw rate, an extension); binned values use Gaussian soft targets 
 ``pretrain.label_sigma_bins`` bins.
 
 ``vla_finetune``: preference fine-tuning, DPO (:mod:`vdrive_eval.model.dpo`) of chosen (annotated
-safe) versus rejected (risky counterfactual: its codes, actions, trajectory) against a frozen copy of
-the pre-trained VLA, plus ``sft_weight`` times the pre-training token loss of the chosen output.
+safe) versus rejected (risky counterfactual: its codes, actions, trajectory) against the pre-trained
+VLA as reference (``start_preference_stage``: a frozen copy for CompactVLA, the adapter-disabled weights
+for the Hugging Face adapter), plus ``sft_weight`` times the pre-training token loss of the chosen
+output, all three from one ``score`` call.
 Skipped (the pre-trained weights are kept) when ``finetune.enabled`` is false or there are no risky
 scenes.
 """
