@@ -102,6 +102,16 @@ def test_vla_kind_selects_the_implementation_in_one_factory():
     assert not is_vla(nn.Linear(2, 2))
 
 
+def test_the_hf_kind_without_the_hf_extra_is_one_line(monkeypatch):
+    import sys
+
+    cfg = pipeline.load_config("tiny", {"vla": {"kind": "hf"}})
+    monkeypatch.setitem(sys.modules, "transformers", None)  # import transformers now raises ImportError
+    with pytest.raises(InputError, match=r"'vla.kind' is 'hf', which needs the hf extra \(transformers is not "
+                                         r"installed\): pip install 'vdrive-eval\[hf\]'"):
+        pipeline.build_vla(cfg, (3, 32, 64), 8, 16, 6)
+
+
 def test_every_stage_and_inference_run_a_vla_that_only_implements_the_protocol(tmp_path, monkeypatch):
     monkeypatch.setitem(models_mod.VLA_BUILDERS, "fake", lambda cfg, layout, shape: FakeVLA(layout, shape))
     monkeypatch.setattr(config_mod, "VLA_KINDS", (*config_mod.VLA_KINDS, "fake"))

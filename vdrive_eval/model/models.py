@@ -114,7 +114,13 @@ def build_compact_vla(cfg: dict, layout: TokenLayout, image_shape) -> CompactVLA
 def build_hf_vla(cfg: dict, layout: TokenLayout, image_shape) -> nn.Module:
     """``vla.kind: hf``: a Hugging Face vision-language model built from ``vla.hf`` (no download)
     behind :class:`~vdrive_eval.model.hf_adapter.HFVLA` (needs the ``hf`` extra)."""
-    from vdrive_eval.model.hf_adapter import build_from_config  # noqa: PLC0415 (transformers only when asked for)
+    try:
+        import peft  # noqa: F401, PLC0415 (transformers and peft only when asked for)
+        import transformers  # noqa: F401, PLC0415
+    except ImportError as exc:
+        raise input_error(f"config key 'vla.kind' is 'hf', which needs the hf extra ({exc.name} is not installed): "
+                          "pip install 'vdrive-eval[hf]'") from None
+    from vdrive_eval.model.hf_adapter import build_from_config  # noqa: PLC0415
 
     return build_from_config(cfg["vla"]["hf"], layout, frames=n_frames(cfg), channels=image_shape[0] // n_frames(cfg))
 
