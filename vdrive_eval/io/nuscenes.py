@@ -336,7 +336,8 @@ def _sweeps_before(t: _Tables, sd: dict[str, Any], t0_us: int, frame: Frame) -> 
     """The LIDAR_TOP sweeps (non-keyframe sample_data) just before a scene's first keyframe ``sd`` (taken at
     ``t0_us``), walked back along ``prev`` (at most STATUS_SWEEPS; the walk stops at the chain's start, at a
     keyframe, which belongs to another sample, or when the records carry no ``prev``), oldest first:
-    (frame origin [m, 3] and ego +x [m, 3] in global, times [m] in s). Empty for the synthetic data."""
+    (frame origin [m, 3] and ego +x [m, 3] in global, times [m] in integer microseconds). Empty for the
+    synthetic data."""
     t_f, fwd, ts = [], [], []
     cur, after = sd, t0_us
     while len(ts) < STATUS_SWEEPS and cur.get("prev", "") != "":
@@ -360,10 +361,10 @@ def _sweeps_before(t: _Tables, sd: dict[str, Any], t0_us: int, frame: Frame) -> 
         else:
             t_f.append(r_e @ np.array(t.vector("calibrated_sensor", calib, "translation", 3), float) + t_e)
         fwd.append(r_e[:, 0])
-        ts.append(stamp * 1e-6)
+        ts.append(stamp)
         cur, after = rec, stamp
     return (np.array(t_f[::-1], float).reshape(-1, 3), np.array(fwd[::-1], float).reshape(-1, 3),
-            np.array(ts[::-1], float))
+            np.array(ts[::-1], dtype=np.int64))
 
 
 def _ego_past(ps: _ScenePoses, k: int) -> np.ndarray:
@@ -391,7 +392,9 @@ def _ego_status(t: _Tables, ps: _ScenePoses, k: int,
     s_pos, s_fwd, s_ts = sweeps
     pos = np.concatenate([s_pos, ps.T_f[:k + 1]])[-3:]      # the last (up to) three known poses
     fwd = np.concatenate([s_fwd, ps.forward[:k + 1]])[-3:]
-    ts = np.concatenate([s_ts, ps.ts[:k + 1]])[-3:]
+    # time differences from the integer microseconds: as seconds since 1970 a float keeps ~0.2 us
+    us = np.concatenate([s_ts, np.array(ps.stamps[:k + 1], dtype=np.int64)])[-3:]
+    ts = (us - us[-1]) * 1e-6
     xy = ps.in_frame(k, pos)[:, :2]
     out, avail = np.zeros(5), np.zeros(5, dtype=bool)
     if len(ts) >= 2:
