@@ -48,20 +48,13 @@ def build(dataroot, version, split, frame, decimals, out):
       vdrive-eval gt build --dataroot /data/nuscenes --version v1.0-trainval --split val --out gt_val.npz
     """
     from vdrive_eval.io.files import check_outputs  # noqa: PLC0415
-    from vdrive_eval.io.nuscenes import build_groundtruth, write_groundtruth  # noqa: PLC0415
+    from vdrive_eval.io.nuscenes import write_groundtruth_file  # noqa: PLC0415
 
     check_outputs({"--out": out}, [("the tables", dataroot / version)])
-    result = build_groundtruth(dataroot, version, split=split, frame=frame, progress=True, decimals=decimals)
-    if out.suffix == ".npz":
-        from vdrive_eval.io.groundtruth import groundtruth_from_dict, save_groundtruth_npz  # noqa: PLC0415
-
-        save_groundtruth_npz(groundtruth_from_dict(result, str(out)), out)
-    else:
-        write_groundtruth(result, out)
-    n_agents = sum(len(s["agents"]) for s in result["samples"])
-    n_scenes = len({s["scene"] for s in result["samples"]})
-    click.echo(f"wrote {out}: {len(result['samples'])} samples from {n_scenes} scenes ({split}), "
-               f"{n_agents} agent entries, frame {frame}")
+    # written scene by scene (the whole ground truth is never held): the bytes build_groundtruth's dict gives
+    counts = write_groundtruth_file(dataroot, version, out, split=split, frame=frame, decimals=decimals, progress=True)
+    click.echo(f"wrote {out}: {counts.samples} samples from {len(counts.scenes)} scenes ({split}), "
+               f"{counts.agents} agent entries, frame {frame}")
 
 
 @gt.command("pack")

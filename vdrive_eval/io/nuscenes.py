@@ -42,16 +42,17 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
-from vdrive_eval.errors import input_error
+from vdrive_eval.errors import InputError, input_error
 from vdrive_eval.geometry.heading import wrap_angle
 from vdrive_eval.geometry.quaternion import quaternion_to_matrix
 from vdrive_eval.geometry.vehicle import EGO_LENGTH_M, EGO_WIDTH_M, LIDAR_FOOTPRINT_OFFSET_M
 from vdrive_eval.io.nuscenes_schema import check_table
 from vdrive_eval.io.files import read_json, write_text_atomic
+from vdrive_eval.io.nuscenes_stream import Annotations
 from vdrive_eval.io.splits import scene_filter
 from vdrive_eval.types import Frame
 
@@ -66,10 +67,15 @@ LIDAR_CHANNEL = "LIDAR_TOP"
 #: the tables the ground truth reads (a nuScenes folder has 13; the others are not needed here).
 REQUIRED_TABLES = ("scene", "sample", "sample_data", "ego_pose", "calibrated_sensor", "sensor",
                    "sample_annotation", "instance", "category")
+#: tables read a batch of records at a time and held as columns (the others as records).
+STREAMED_TABLES = ("sample_annotation",)
 
 
 class _Tables:
-    """The tables, indexed by token, with lookups that raise InputError naming file, record, field."""
+    """The tables, indexed by token, with lookups that raise InputError naming file, record, field.
+
+    ``sample_annotation`` (the one table that grows with samples x agents) is held as columns,
+    :attr:`annotations` (:class:`vdrive_eval.io.nuscenes_stream.Annotations`), not as records."""
 
     def __init__(self, folder: Path):
         self.folder = folder
@@ -79,6 +85,10 @@ class _Tables:
             path = folder / f"{name}.json"
             if not path.exists():
                 raise input_error(f"missing nuScenes table (needed: {', '.join(REQUIRED_TABLES)})", path)
+            if name in STREAMED_TABLES:  # read a batch at a time into columns, checked as below
+                sample_ids = {tok: i for i, tok in enumerate(self.by_token["sample"])}
+                self.annotations = Annotations.read(path, sample_ids)
+                continue
             rows = read_json(path)
             if not isinstance(rows, list):
                 raise input_error(f"expected a JSON list of records, got {type(rows).__name__}", path)
@@ -122,21 +132,6 @@ def _round(a: np.ndarray, decimals: int | None) -> list:
     return (a if decimals is None else np.round(a, decimals) + 0.0).tolist()  # + 0.0: no -0.0
 
 
-def _numbers(t: _Tables, table: str, recs: list[dict[str, Any]], name: str, n: int) -> np.ndarray:
-    """Field ``name`` of every record as a float array [len(recs), n]; InputError naming a bad record."""
-    if not recs:
-        return np.zeros((0, n))
-    try:
-        arr = np.array([r[name] for r in recs])
-    except (KeyError, ValueError):  # a missing field, or rows of different lengths
-        arr = None
-    if arr is None or arr.dtype.kind not in "iuf" or arr.shape != (len(recs), n):
-        for r in recs:
-            t.vector(table, r, name, n)  # raises for the first bad record
-        raise input_error(f"expected {n} numbers per record", t.file(table), field=name)
-    return arr.astype(np.float64)
-
-
 def _scene_samples(t: _Tables, scene: dict[str, Any]) -> list[dict[str, Any]]:
     """The keyframe samples of a scene, walked from ``first_sample_token`` along ``next``."""
     out, seen = [], set()
@@ -165,21 +160,6 @@ def _lidar_keyframes(t: _Tables) -> dict[str, dict[str, Any]]:
             t.ref("sample_data", sd, "calibrated_sensor_token", "calibrated_sensor")  # raises
         if channel_of_calib[calib] == LIDAR_CHANNEL and t.field("sample_data", sd, "is_key_frame"):
             out[t.field("sample_data", sd, "sample_token")] = sd
-    return out
-
-
-def _point_counts(t: _Tables, recs: list[dict[str, Any]], name: str) -> list[int] | None:
-    """``num_lidar_pts`` / ``num_radar_pts`` of every annotation, or None when the table has none at all."""
-    have = [name in r for r in recs]
-    if not any(have):
-        return None
-    out = []
-    for r in recs:
-        v = r.get(name)
-        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            raise input_error(f"expected a non-negative integer, got {v!r}", t.file("sample_annotation"),
-                              f"sample_annotation {r.get('token')!r}", name)
-        out.append(v)
     return out
 
 
@@ -275,32 +255,37 @@ class _SceneAnnotations:
         return self.lidar_pts is not None and self.radar_pts is not None
 
 
-def _scene_annotations(t: _Tables, samples: list[dict[str, Any]], anns_of_sample: dict[str, list[dict[str, Any]]],
+def _scene_annotations(t: _Tables, samples: list[dict[str, Any]], anns: Annotations,
                        category_of_instance: dict[str, str]) -> _SceneAnnotations:
-    """Collect and check the annotations of every keyframe of a scene."""
-    ann_k: list[int] = []
-    ann_inst: list[str] = []
-    ann_recs: list[dict[str, Any]] = []
-    for k, s in enumerate(samples):
-        seen: set[str] = set()
-        for a in anns_of_sample.get(s["token"], ()):
-            inst = t.field("sample_annotation", a, "instance_token")
+    """Collect and check the annotations of every keyframe of a scene (``anns``: the table's columns;
+    each check names the first record of the scene, keyframe by keyframe in file order, that fails it)."""
+    file = t.file("sample_annotation")
+    rows_of_k: list[np.ndarray] = []
+    for s in samples:
+        rows = anns.rows_of(s["token"])
+        seen: set[int] = set()
+        for j, inst in zip(rows.tolist(), anns.instance[rows].tolist()):
+            if inst < 0:
+                raise input_error("missing field", file, f"sample_annotation {anns.token(j)!r}", "instance_token")
+            name = anns.instance_tokens[inst]
             if inst in seen:
-                raise input_error(f"instance {inst!r} is annotated twice in sample {s['token']!r}",
-                                  t.file("sample_annotation"), f"sample_annotation {a['token']!r}", "instance_token")
+                raise input_error(f"instance {name!r} is annotated twice in sample {s['token']!r}",
+                                  file, f"sample_annotation {anns.token(j)!r}", "instance_token")
             seen.add(inst)
-            if inst not in category_of_instance:
-                t.ref("sample_annotation", a, "instance_token", "instance")  # raises
-            ann_k.append(k)
-            ann_inst.append(inst)
-            ann_recs.append(a)
-    sizes = _numbers(t, "sample_annotation", ann_recs, "size", 3)
+            if name not in category_of_instance:
+                raise input_error(f"refers to {name!r}, which is not in instance.json", file,
+                                  f"sample_annotation {anns.token(j)!r}", "instance_token")
+        rows_of_k.append(rows)
+    idx = np.concatenate(rows_of_k) if rows_of_k else np.zeros(0, dtype=np.int64)
+    ann_k = np.repeat(np.arange(len(samples)), [len(r) for r in rows_of_k]).astype(np.int64)
+    sizes = anns.vector("size", idx)
+    centres = anns.vector("translation", idx)
     return _SceneAnnotations(
-        k=ann_k, instance=ann_inst, centres=_numbers(t, "sample_annotation", ann_recs, "translation", 3),
-        axes=quaternion_to_matrix(_numbers(t, "sample_annotation", ann_recs, "rotation", 4))[:, :, 0],
+        k=ann_k.tolist(), instance=[anns.instance_tokens[i] for i in anns.instance[idx].tolist()], centres=centres,
+        axes=quaternion_to_matrix(anns.vector("rotation", idx))[:, :, 0],
         lengths=sizes[:, 1].tolist(), widths=sizes[:, 0].tolist(),
-        lidar_pts=_point_counts(t, ann_recs, "num_lidar_pts"), radar_pts=_point_counts(t, ann_recs, "num_radar_pts"),
-        bounds=np.searchsorted(np.array(ann_k, dtype=np.int64), np.arange(len(samples) + 1)).tolist())
+        lidar_pts=anns.point_counts("num_lidar_pts", idx), radar_pts=anns.point_counts("num_radar_pts", idx),
+        bounds=np.searchsorted(ann_k, np.arange(len(samples) + 1)).tolist())
 
 
 def _ego_future(ps: _ScenePoses, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -527,15 +512,22 @@ def _scene_maps(root: Path, folder: Path, scenes: list[dict[str, Any]]) -> dict[
     return out
 
 
-def build_groundtruth(dataroot: str | os.PathLike, version: str, split: str = "all", frame: Frame | str = "ego",
-                      progress: bool = False, decimals: int | None = None) -> dict[str, Any]:
-    """The ground-truth dict (format ``vdrive-eval/groundtruth`` v1) of the scenes of ``split``.
+@dataclass(frozen=True)
+class _Build:
+    """What is read and checked before the first scene is built: the tables, the selected scenes, the
+    keyframe LIDAR_TOP record of each sample, each instance's category and each scene's map."""
 
-    ``split``: ``all`` or an official split name (:mod:`vdrive_eval.io.splits`); ``frame``: ``ego`` or
-    ``lidar_top``; ``decimals``: round every position, heading and status value (None: full
-    precision). Raises InputError for a missing folder or table, a broken token reference, an unknown
-    split or frame, or a split that selects no scene of the tables.
-    """
+    t: _Tables
+    version: str
+    split: str
+    frame: Frame
+    scenes: list[dict[str, Any]]
+    lidar_sd: dict[str, dict[str, Any]]
+    category_of_instance: dict[str, str]
+    maps: dict[str, tuple]
+
+
+def _prepare(dataroot: str | os.PathLike, version: str, split: str, frame: Frame | str) -> _Build:
     try:
         frame = Frame(frame)
     except ValueError:
@@ -550,12 +542,7 @@ def build_groundtruth(dataroot: str | os.PathLike, version: str, split: str = "a
         raise input_error(f"version folder not found (versions here: {', '.join(present) or 'none'})", folder)
     t = _Tables(folder)
     lidar_sd = _lidar_keyframes(t)
-    anns_of_sample: dict[str, list[dict[str, Any]]] = {}
-    for a in t.rows["sample_annotation"]:
-        sample_token = a.get("sample_token")
-        if sample_token not in t.by_token["sample"]:
-            t.ref("sample_annotation", a, "sample_token", "sample")  # raises
-        anns_of_sample.setdefault(sample_token, []).append(a)
+    t.annotations.check_sample_refs()  # every annotation's sample_token is a sample
     category_of_instance = {}
     for inst in t.rows["instance"]:
         category_of_instance[inst["token"]] = t.field(
@@ -564,30 +551,95 @@ def build_groundtruth(dataroot: str | os.PathLike, version: str, split: str = "a
     if not scenes:
         raise input_error(f"split {split!r} selects none of the {len(t.rows['scene'])} scenes in scene.json",
                           t.file("scene"), field="name")
-    maps = _scene_maps(root, folder, scenes)
-    samples: list[dict[str, Any]] = []
+    return _Build(t=t, version=version, split=split, frame=frame, scenes=scenes, lidar_sd=lidar_sd,
+                  category_of_instance=category_of_instance, maps=_scene_maps(root, folder, scenes))
+
+
+def _iter_samples(b: _Build, decimals: int | None, progress: bool = False) -> Iterator[dict[str, Any]]:
+    """The ground-truth sample records, scene by scene (only one scene's records exist at a time)."""
+    def scene(sc: dict[str, Any]) -> list[dict[str, Any]]:
+        return _scene_groundtruth(b.t, sc, b.lidar_sd, b.t.annotations, b.category_of_instance, b.frame, decimals,
+                                  b.maps.get(sc["token"]))
+
     if progress:
         from rich.progress import Progress
 
         with Progress(transient=True) as bar:
-            task = bar.add_task("ground truth", total=len(scenes))
-            for sc in scenes:
-                samples += _scene_groundtruth(t, sc, lidar_sd, anns_of_sample, category_of_instance, frame, decimals,
-                                              maps.get(sc["token"]))
+            task = bar.add_task("ground truth", total=len(b.scenes))
+            for sc in b.scenes:
+                yield from scene(sc)
                 bar.advance(task)
     else:
-        for sc in scenes:
-            samples += _scene_groundtruth(t, sc, lidar_sd, anns_of_sample, category_of_instance, frame, decimals,
-                                          maps.get(sc["token"]))
+        for sc in b.scenes:
+            yield from scene(sc)
+
+
+def _lidar_x(b: _Build) -> list[float]:
+    """``lidar_to_ego.x`` of every sample in output order, read without building the samples (the
+    header's footprint offset is their mean, and a streamed file starts with the header)."""
+    t, xs = b.t, []
+    for sc in b.scenes:
+        for s in _scene_samples(t, sc):
+            sd = b.lidar_sd.get(s["token"])
+            if sd is None:
+                raise input_error(f"no keyframe {LIDAR_CHANNEL} sample_data refers to this sample",
+                                  t.file("sample"), f"sample {s['token']!r}")
+            calib = t.ref("sample_data", sd, "calibrated_sensor_token", "calibrated_sensor")
+            xs.append(float(t.vector("calibrated_sensor", calib, "translation", 3)[0]))
+    return xs
+
+
+def _footprint_offset(frame: Frame, lidar_x: list[float]) -> float:
+    """The header's footprint offset: in ``ego``, the LIDAR_TOP one plus the mean lidar x position."""
     if frame == Frame.EGO:
-        mean_x = float(np.mean([s["lidar_to_ego"]["x"] for s in samples]))
-        offset = round(LIDAR_FOOTPRINT_OFFSET_M + mean_x, 3)
-    else:
-        offset = LIDAR_FOOTPRINT_OFFSET_M
-    return {"format": GT_FORMAT, "version": GT_VERSION, "frame": frame.value, "dt_s": DT_S, "horizon": HORIZON,
+        return round(LIDAR_FOOTPRINT_OFFSET_M + float(np.mean(lidar_x)), 3)
+    return LIDAR_FOOTPRINT_OFFSET_M
+
+
+def _header(b: _Build, offset: float) -> dict[str, Any]:
+    return {"format": GT_FORMAT, "version": GT_VERSION, "frame": b.frame.value, "dt_s": DT_S, "horizon": HORIZON,
             "ego": {"length_m": EGO_LENGTH_M, "width_m": EGO_WIDTH_M, "footprint_offset_m": offset},
-            "source": {"nuscenes_version": version, "split": split},
-            "samples": samples}
+            "source": {"nuscenes_version": b.version, "split": b.split}}
+
+
+def build_groundtruth(dataroot: str | os.PathLike, version: str, split: str = "all", frame: Frame | str = "ego",
+                      progress: bool = False, decimals: int | None = None) -> dict[str, Any]:
+    """The ground-truth dict (format ``vdrive-eval/groundtruth``) of the scenes of ``split``.
+
+    ``split``: ``all`` or an official split name (:mod:`vdrive_eval.io.splits`); ``frame``: ``ego`` or
+    ``lidar_top``; ``decimals``: round every position, heading and status value (None: full
+    precision). Raises InputError for a missing folder or table, a broken token reference, an unknown
+    split or frame, or a split that selects no scene of the tables. :func:`write_groundtruth_file`
+    writes the same ground truth to a file without holding it whole.
+    """
+    b = _prepare(dataroot, version, split, frame)
+    samples = list(_iter_samples(b, decimals, progress))
+    offset = _footprint_offset(b.frame, [s["lidar_to_ego"]["x"] for s in samples])
+    return _header(b, offset) | {"samples": samples}
+
+
+def write_groundtruth_file(dataroot: str | os.PathLike, version: str, out: str | os.PathLike, split: str = "all",
+                           frame: Frame | str = "ego", decimals: int | None = None, progress: bool = False):
+    """Build the ground truth of ``split`` (as :func:`build_groundtruth`) and write it to ``out``: JSON
+    (the bytes of :func:`write_groundtruth`), or the compact form when ``out`` ends in ``.npz`` (the
+    file :func:`vdrive_eval.io.groundtruth.save_groundtruth_npz` writes), one scene at a time
+    (:mod:`vdrive_eval.io.nuscenes_stream`), atomically. Returns the counts written
+    (:class:`vdrive_eval.io.nuscenes_stream.Counts`)."""
+    from vdrive_eval.io import nuscenes_stream  # noqa: PLC0415
+
+    b = _prepare(dataroot, version, split, frame)
+    try:
+        offset = _footprint_offset(b.frame, _lidar_x(b)) if b.frame == Frame.EGO else LIDAR_FOOTPRINT_OFFSET_M
+    except InputError as exc:
+        for _ in _iter_samples(b, decimals):  # the first error in scene order, the one build_groundtruth raises
+            pass
+        raise exc
+    head = _header(b, offset)
+    samples = _iter_samples(b, decimals, progress)
+    if Path(out).suffix == ".npz":
+        return nuscenes_stream.write_npz(out, head, samples,
+                                         whole=lambda: head | {"samples": list(_iter_samples(b, decimals))})
+    return nuscenes_stream.write_json(out, head, samples)
 
 
 def groundtruth_text(gt: dict[str, Any]) -> str:
