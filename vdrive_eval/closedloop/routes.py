@@ -39,7 +39,12 @@ def read_route_file(path: str | os.PathLike) -> dict[str, RouteInfo]:
     """
     path = require_file(path, "a route XML file")
     try:
-        root = ET.parse(path).getroot()
+        data = path.read_bytes()
+    except OSError as exc:
+        raise input_error(f"cannot read: {exc.strerror or exc}", path) from None
+    _refuse_dtd(data, path)
+    try:
+        root = ET.fromstring(data)
     except ET.ParseError as exc:
         raise input_error(f"malformed XML: {exc}", path) from None
     if root.tag != "routes":
@@ -60,6 +65,32 @@ def read_route_file(path: str | os.PathLike) -> dict[str, RouteInfo]:
     if not routes:
         raise input_error("contains no <route> elements", path)
     return routes
+
+
+class _Declared(Exception):
+    pass
+
+
+def _refuse_dtd(data: bytes, path: object) -> None:
+    """InputError when the XML declares a DTD (``<!DOCTYPE``, and with it any ``<!ENTITY``): a route file
+    has no use for one, and an internal entity would be expanded by the parser (an entity that holds ten
+    of another, nine levels deep, is a billion copies). Found with expat itself, whatever the encoding,
+    before anything is expanded; malformed XML is left to the parse that follows."""
+    from xml.parsers import expat  # noqa: PLC0415
+
+    def refuse(*_args: object) -> None:
+        raise _Declared
+
+    parser = expat.ParserCreate()
+    parser.StartDoctypeDeclHandler = refuse
+    parser.EntityDeclHandler = refuse
+    try:
+        parser.Parse(data, True)
+    except _Declared:
+        raise input_error("declares a DTD or entities (<!DOCTYPE>, <!ENTITY>), which a route file does not use; "
+                          "refused rather than expanded", path) from None
+    except expat.ExpatError:
+        pass
 
 
 def route_id_sort_key(rid: str) -> tuple:
