@@ -202,3 +202,33 @@ def test_the_hugging_face_vla_trains_and_predicts_through_the_same_stages(tmp_pa
     lo, hi = layout.value_ranges()[3]
     assert out.codes.shape == (6, layout.n_codes) and ((out.codes >= 0) & (out.codes < k)).all()
     assert ((out.trajectory[:, 0, 0] >= lo) & (out.trajectory[:, 0, 0] <= hi)).all()
+
+
+@hf_needed
+@pytest.mark.slow
+def test_the_hugging_face_vla_trains_data_parallel_under_torchrun(tmp_path):
+    """Two ranks train the hf kind in step (train() compares the ranks' weights after every stage and
+    raises when they differ): DistributedDataParallel wraps the protocol's ``score``."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from importlib import resources
+    from pathlib import Path
+
+    torchrun = Path(sys.executable).with_name("torchrun")
+    cli = Path(sys.executable).with_name("vdrive-eval")
+    if not torchrun.exists() or not cli.exists():
+        pytest.skip("torchrun or the vdrive-eval script is not installed beside this Python")
+    cfg = json.loads(resources.files("vdrive_eval.model").joinpath("configs", "tiny.json").read_text())
+    cfg["name"], cfg["vla"]["kind"] = "tiny_hf", "hf"
+    cfg["policy"]["iterations"], cfg["refine"]["epochs"] = 5, 1
+    (tmp_path / "tiny_hf.json").write_text(json.dumps(cfg))
+    out = tmp_path / "ddp"
+    proc = subprocess.run([str(torchrun), "--standalone", "--nproc_per_node", "2", str(cli), "train", "--config",
+                           str(tmp_path / "tiny_hf.json"), "--data", "random:24", "--out", str(out), "--device", "cpu",
+                           "--quiet"], capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"},
+                          timeout=900)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "vla_pretrain trained, vla_finetune trained" in proc.stdout
+    assert len(pipeline.predict_split(out, random_model_data(4, seed=1))) == 4
