@@ -1,0 +1,257 @@
+"""``gt build`` without holding the ground truth: the annotation table read in batches into columns and
+the ground truth written scene by scene (vdrive_eval.io.nuscenes_stream).
+
+Cross-checks: the streamed JSON is byte for byte ``groundtruth_text(build_groundtruth(...))``, the streamed
+.npz holds the very members ``save_groundtruth_npz(groundtruth_from_dict(...))`` writes, whatever the
+chunk and batch sizes; the columns equal the records ``json.loads`` reads; errors name the same file,
+record and field as before, and a failed build leaves no file behind.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vdrive_eval.errors import InputError
+from vdrive_eval.io import gt_stream, nuscenes_stream
+from vdrive_eval.io.groundtruth import groundtruth_from_dict, save_groundtruth_npz
+from vdrive_eval.io.nuscenes import build_groundtruth, groundtruth_text, write_groundtruth_file
+from vdrive_eval.synth.dataset import write_dataset
+
+VERSION = "v1.0-mini"
+
+
+@pytest.fixture(scope="module")
+def synth_root(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("synth")
+    write_dataset(root, 4, seed=5, version=VERSION, val_fraction=0.5, scene_length=(4, 9))
+    return root
+
+
+@pytest.fixture
+def small_chunks(monkeypatch):
+    """Chunks, batches and reads far smaller than a scene (every boundary is crossed)."""
+    monkeypatch.setattr(nuscenes_stream, "CHUNK_SAMPLES", 3)
+    monkeypatch.setattr(nuscenes_stream, "BATCH_RECORDS", 7)
+    monkeypatch.setattr(gt_stream, "READ_BYTES", 1000)
+
+
+def _members(path: Path) -> list[tuple]:
+    with zipfile.ZipFile(path) as z:
+        return [(i.filename, i.compress_type, i.file_size, i.CRC, z.read(i.filename)) for i in z.infolist()]
+
+
+@pytest.mark.parametrize("frame, split, decimals", [("ego", "all", 6), ("lidar_top", "all", None), ("ego", "val", 3)])
+@pytest.mark.parametrize("chunks", ["default", "small"])
+def test_streamed_files_equal_the_dict_written_whole(synth_root, tmp_path, request, frame, split, decimals, chunks):
+    if chunks == "small":
+        request.getfixturevalue("small_chunks")
+    gt = build_groundtruth(synth_root, VERSION, split=split, frame=frame, decimals=decimals)
+    assert len(gt["samples"]) > 3 * nuscenes_stream.CHUNK_SAMPLES or chunks == "default"
+    counts = write_groundtruth_file(synth_root, VERSION, tmp_path / "gt.json", split=split, frame=frame,
+                                    decimals=decimals)
+    assert (tmp_path / "gt.json").read_text(encoding="utf-8") == groundtruth_text(gt)
+    assert (counts.samples, counts.agents, len(counts.scenes)) == (
+        len(gt["samples"]), sum(len(s["agents"]) for s in gt["samples"]), len({s["scene"] for s in gt["samples"]}))
+    whole = tmp_path / "whole.npz"
+    save_groundtruth_npz(groundtruth_from_dict(gt, str(whole)), whole)
+    write_groundtruth_file(synth_root, VERSION, tmp_path / "gt.npz", split=split, frame=frame, decimals=decimals)
+    assert _members(tmp_path / "gt.npz") == _members(whole)
+    assert (tmp_path / "gt.npz").stat().st_size == whole.stat().st_size
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["gt.json", "gt.npz", "whole.npz"]  # no temporary left
+
+
+def test_the_embedded_default_is_what_the_stream_writes(tmp_path):
+    from vdrive_eval.synth import default
+
+    default.write_default_dataset(tmp_path / "d")
+    out = tmp_path / "gt.json"
+    write_groundtruth_file(tmp_path / "d", default.DEFAULT_VERSION, out, split=default.DEFAULT_SPLIT,
+                           frame=default.DEFAULT_FRAME, decimals=default.DEFAULT_DECIMALS)
+    assert out.read_bytes() == default.default_gt_path().read_bytes()
+
+
+def test_annotation_columns_equal_the_records(synth_root, small_chunks):
+    path = synth_root / VERSION / "sample_annotation.json"
+    rows = json.loads(path.read_text())
+    samples = json.loads((synth_root / VERSION / "sample.json").read_text())
+    ids = {s["token"]: i for i, s in enumerate(samples)}
+    ann = nuscenes_stream.Annotations.read(path, ids)
+    assert ann.n == len(rows) > 7
+    assert [ann.token(i) for i in range(ann.n)] == [r["token"] for r in rows]
+    for name in ("translation", "size", "rotation"):
+        np.testing.assert_array_equal(ann.vectors[name], np.array([r[name] for r in rows], dtype=float))
+        assert ann.missing[name] is None
+    assert ann.counts["num_lidar_pts"].tolist() == [r["num_lidar_pts"] for r in rows]
+    assert [ann.instance_tokens[i] for i in ann.instance] == [r["instance_token"] for r in rows]
+    for s in samples[:5]:
+        assert [ann.token(i) for i in ann.rows_of(s["token"])] == [r["token"] for r in rows
+                                                                  if r["sample_token"] == s["token"]]
+    assert len(ann.rows_of("no-such-sample")) == 0
+
+
+# ------------------------------------------------------------------------------------------ iter_records
+
+RECORD = st.fixed_dictionaries({"token": st.text(max_size=6), "v": st.lists(st.floats(-1e6, 1e6) | st.integers(-9, 9),
+                                                                               max_size=4)})
+
+
+@settings(max_examples=40, deadline=None)
+@given(rows=st.lists(RECORD, max_size=30), indent=st.sampled_from([None, 0, 2]), batch=st.integers(1, 8),
+       read=st.integers(1, 50))
+def test_iter_records_gives_the_records_json_reads(tmp_path_factory, rows, indent, batch, read):
+    path = tmp_path_factory.mktemp("t") / "table.json"
+    path.write_text(json.dumps(rows, indent=indent), encoding="utf-8")
+    old, gt_stream.READ_BYTES = gt_stream.READ_BYTES, read
+    try:
+        got = list(nuscenes_stream.iter_records(path, batch))
+    finally:
+        gt_stream.READ_BYTES = old
+    assert [r for b in got for r in b] == json.loads(path.read_text())
+    assert all(0 < len(b) <= batch for b in got)
+
+
+@pytest.mark.parametrize("text, needle", [
+    ('[{"token": "a", "x": NaN}]', "NaN"),
+    ('[{"token": "a", "x": 1e999}]', "overflows"),
+    ('[{"token": "a", "x": 123456789012345678901234}]', "too large"),
+    ('[{"token": "a"}] x', "malformed JSON"),
+    ('[{"token": "a"},', "malformed JSON"),
+    ('{"token": "a"}', "expected a JSON list of records, got dict"),
+    ("", "empty"),
+])
+def test_iter_records_refuses_as_the_strict_reader(tmp_path, text, needle):
+    path = tmp_path / "t.json"
+    path.write_text(text)
+    with pytest.raises(InputError, match=needle) as err:
+        list(nuscenes_stream.iter_records(path, 2))
+    assert str(path) in str(err.value)
+
+
+def test_iter_records_refuses_a_bom_and_utf16(tmp_path):
+    path = tmp_path / "t.json"
+    path.write_bytes(b"\xef\xbb\xbf[]")
+    with pytest.raises(InputError, match="byte-order mark"):
+        list(nuscenes_stream.iter_records(path))
+    path.write_bytes("[]".encode("utf-16"))
+    with pytest.raises(InputError, match="UTF-16"):
+        list(nuscenes_stream.iter_records(path))
+
+
+# ------------------------------------------------------------------------------- errors in the table
+
+def _edit(root: Path, table: str, change) -> Path:
+    path = root / VERSION / f"{table}.json"
+    rows = json.loads(path.read_text())
+    change(rows)
+    path.write_text(json.dumps(rows))
+    return path
+
+
+@pytest.fixture
+def root(synth_root, tmp_path) -> Path:
+    import shutil
+
+    dst = tmp_path / "data"
+    shutil.copytree(synth_root, dst)
+    return dst
+
+
+def _last(rows, **kw):
+    rows[-1].update(kw)
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda r: r[-1].pop("instance_token"), "sample_annotation {tok!r}: field 'instance_token': missing field"),
+    (lambda r: r[-1].pop("size"), "sample_annotation {tok!r}: field 'size': missing field"),
+    (lambda r: r[-1].pop("rotation"), "sample_annotation {tok!r}: field 'rotation': missing field"),
+    (lambda r: _last(r, num_lidar_pts=-3), "sample_annotation {tok!r}: field 'num_lidar_pts': expected a non-negative integer, got -3"),
+    (lambda r: r[-1].pop("num_radar_pts"), "sample_annotation {tok!r}: field 'num_radar_pts': expected a non-negative integer, got None"),
+    (lambda r: _last(r, instance_token="nope"), "sample_annotation {tok!r}: field 'instance_token': refers to 'nope', which is not in instance.json"),
+    (lambda r: _last(r, sample_token="nope"), "sample_annotation {tok!r}: field 'sample_token': refers to 'nope', which is not in sample.json"),
+    (lambda r: r[-1].pop("sample_token"), "sample_annotation {tok!r}: field 'sample_token': missing field"),
+    (lambda r: _last(r, size=[1.0, 0.0, 1.0]), "sample_annotation {tok!r}: field 'size': box size"),
+    (lambda r: _last(r, token=5), "record #{last}: field 'token': record without a string 'token'"),
+])
+@pytest.mark.parametrize("out", ["gt.json", "gt.npz"])
+def test_a_bad_annotation_is_named_and_nothing_is_written(root, tmp_path, small_chunks, change, message, out):
+    rows = json.loads((root / VERSION / "sample_annotation.json").read_text())
+    tok, last = rows[-1]["token"], len(rows) - 1
+    path = _edit(root, "sample_annotation", change)
+    target = tmp_path / out
+    target.write_bytes(b"before")
+    with pytest.raises(InputError) as err:
+        write_groundtruth_file(root, VERSION, target, split="all")
+    assert str(err.value).startswith(f"{path}: ") and message.format(tok=tok, last=last) in str(err.value)
+    with pytest.raises(InputError) as err_dict:
+        build_groundtruth(root, VERSION, split="all")
+    assert str(err_dict.value) == str(err.value)
+    assert target.read_bytes() == b"before"
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name != "data") == [out]
+
+
+def test_the_first_bad_record_of_the_table_is_named_across_batches(root, small_chunks):
+    # two bad fields in different batches: the whole-table check's order (field by field) decides
+    def change(rows):
+        rows[2]["rotation"] = [0, 0, 0, 0]
+        rows[-1]["sample_token"] = ["x"]
+    path = _edit(root, "sample_annotation", change)
+    rows = json.loads(path.read_text())
+    with pytest.raises(InputError, match=rf"sample_annotation {rows[-1]['token']!r}: field 'sample_token': expected a token"):
+        build_groundtruth(root, VERSION)
+
+
+def test_a_sample_in_two_scenes_is_refused_in_the_compact_form(root, tmp_path, small_chunks):
+    """The JSON writer writes what the tables say; the compact form refuses a token twice, as the whole
+    conversion does, even when the two copies land in different chunks."""
+    scenes = json.loads((root / VERSION / "scene.json").read_text())
+    _edit(root, "scene", lambda r: r[-1].__setitem__("first_sample_token", scenes[0]["first_sample_token"]))
+    gt = build_groundtruth(root, VERSION)
+    write_groundtruth_file(root, VERSION, tmp_path / "gt.json")
+    assert (tmp_path / "gt.json").read_text() == groundtruth_text(gt)
+    with pytest.raises(InputError) as whole:
+        groundtruth_from_dict(gt, str(tmp_path / "gt.npz"))
+    with pytest.raises(InputError) as streamed:
+        write_groundtruth_file(root, VERSION, tmp_path / "gt.npz")
+    assert "duplicate token" in str(streamed.value) and str(streamed.value) == str(whole.value)
+    assert not (tmp_path / "gt.npz").exists()
+
+
+def test_point_counts_in_some_scenes_only(root, tmp_path, small_chunks):
+    """A table whose annotations carry point counts in some scenes only: the JSON as the dict; the
+    compact form refuses it as the whole conversion does."""
+    samples = json.loads((root / VERSION / "sample.json").read_text())
+    scene0 = {s["token"] for s in samples if s["scene_token"] == samples[0]["scene_token"]}
+
+    def change(rows):
+        for r in rows:
+            if r["sample_token"] in scene0:
+                r.pop("num_lidar_pts")
+                r.pop("num_radar_pts")
+    _edit(root, "sample_annotation", change)
+    gt = build_groundtruth(root, VERSION)
+    assert "num_lidar_pts" not in gt["samples"][0]["agents"][0]
+    assert "num_lidar_pts" in gt["samples"][-1]["agents"][0]
+    write_groundtruth_file(root, VERSION, tmp_path / "gt.json")
+    assert (tmp_path / "gt.json").read_text() == groundtruth_text(gt)
+    with pytest.raises(InputError) as whole:
+        groundtruth_from_dict(gt, str(tmp_path / "gt.npz"))
+    with pytest.raises(InputError) as streamed:
+        write_groundtruth_file(root, VERSION, tmp_path / "gt.npz")
+    assert "point counts" in str(streamed.value) and str(streamed.value) == str(whole.value)
+
+
+def test_a_missing_lidar_keyframe_is_named_before_anything_is_written(root, tmp_path):
+    samples = json.loads((root / VERSION / "sample.json").read_text())
+    victim = samples[-1]["token"]
+    _edit(root, "sample_data", lambda r: r.__setitem__(slice(None), [x for x in r if x["sample_token"] != victim]))
+    for out in ("gt.json", "gt.npz"):
+        with pytest.raises(InputError, match=rf"sample {victim!r}: no keyframe LIDAR_TOP sample_data"):
+            write_groundtruth_file(root, VERSION, tmp_path / out)
+        assert not (tmp_path / out).exists()
