@@ -232,3 +232,41 @@ def test_the_hugging_face_vla_trains_data_parallel_under_torchrun(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "vla_pretrain trained, vla_finetune trained" in proc.stdout
     assert len(pipeline.predict_split(out, random_model_data(4, seed=1))) == 4
+
+
+@hf_needed
+def test_the_hf_kind_loads_a_local_safetensors_folder_and_refuses_pickled_weights(tmp_path):
+    import json
+
+    from vdrive_eval.model import hf_adapter
+    from vdrive_eval.model.vla import VLABatch
+
+    cfg = pipeline.load_config("tiny", {"vla": {"kind": "hf"}})
+    layout = models_mod.token_layout(cfg, 8, 16, 6)
+    torch.manual_seed(3)
+    model, _ = hf_adapter.random_model(cfg["vla"]["hf"], layout)
+    folder = tmp_path / "llava"
+    model.save_pretrained(folder)
+    assert list(folder.glob("*.safetensors"))
+    (folder / "preprocessor_config.json").write_text(json.dumps({"image_mean": [0.4, 0.5, 0.6],
+                                                                 "image_std": [0.2, 0.25, 0.3]}))
+    over = {"vla": {"kind": "hf", "hf": {"pretrained": str(folder)}}}
+    vla = pipeline.build_vla(pipeline.load_config("tiny", over), (3, 32, 64), 8, 16, 6)
+    saved, got = model.state_dict(), vla.state_dict()
+    vision = [k for k in saved if "vision_tower" in k]
+    assert vision and all(torch.equal(got["model.base_model.model." + k], saved[k]) for k in vision)
+    # the processor's per-channel normalisation: a white image becomes (1 - mean) / std
+    white = vla.pixel_values(torch.ones(1, 3, 32, 64))[0, :, 0, 0]
+    assert torch.allclose(white, torch.tensor([3.0, 2.0, 4 / 3]), atol=1e-5)
+    out = vla.decode(VLABatch(torch.rand(2, 3, 32, 64), torch.zeros(2, 3), torch.eye(3)[:2]))
+    assert out.codes.shape == (2, 8) and out.trajectory.shape == (2, 6, 2)
+
+    pickled = tmp_path / "pickled"
+    pickled.mkdir()
+    (pickled / "config.json").write_text((folder / "config.json").read_text())
+    (pickled / "pytorch_model.bin").write_bytes(b"not read")
+    for where, message in ((pickled, r"no \.safetensors weights \(pickled weights are refused"),
+                           (tmp_path / "absent", "no config.json")):
+        over = {"vla": {"kind": "hf", "hf": {"pretrained": str(where)}}}
+        with pytest.raises(InputError, match=f"{where}: config key 'vla.hf.pretrained': {message}"):
+            pipeline.build_vla(pipeline.load_config("tiny", over), (3, 32, 64), 8, 16, 6)

@@ -45,7 +45,8 @@ DEFAULTS: dict[str, Any] = {
     "tokenizer": {"image_downsample": 2, "steps": 300, "batch_size": 16, "lr": 2e-3,
                   "model": {"hidden": 32, "code_dim": 16, "codebook_size": 64, "n_down": 3, "beta": 0.25}},
     # kind: the VLA behind the protocol (vdrive_eval/model/vla.py), "compact" (patch .. dropout) or "hf" (a
-    # Hugging Face LLaVA-style model built from the "hf" section, randomly initialised, no download)
+    # Hugging Face LLaVA-style model built from the "hf" section, randomly initialised, no download; or,
+    # with hf.pretrained a local save_pretrained folder, that model, its .safetensors weights only)
     "vla": {"kind": "compact", "ego_status": False, "image_downsample": 2, "patch": 8, "d_model": 64, "layers": 2,
             "heads": 4, "dropout": 0.0,
             "action_bins": 21, "waypoint_bins": 81, "x_range_m": [-2.0, 46.0], "y_range_m": [-24.0, 24.0],
@@ -53,7 +54,7 @@ DEFAULTS: dict[str, Any] = {
             "hf": {"base_vocab": 64, "text_hidden": 64, "text_layers": 2, "text_heads": 4, "text_kv_heads": 2,
                    "text_intermediate": 128, "vision_hidden": 32, "vision_layers": 1, "vision_heads": 4,
                    "vision_intermediate": 64, "image_size": 32, "patch_size": 8, "init_range": 0.02,
-                   "lora_r": 8, "lora_alpha": 16}},
+                   "lora_r": 8, "lora_alpha": 16, "pretrained": ""}},
     "pretrain": {"epochs": 20, "batch_size": 32, "lr": 1e-3, "weight_decay": 0.01, "label_sigma_bins": 2.0},
     "finetune": {"enabled": True, "epochs": 3, "batch_size": 32, "lr": 1e-4, "beta": 0.1, "sft_weight": 1.0},
     # state_trajectory: the trajectory the state codes are conditioned on, "vla" (the VLA's prediction,

@@ -89,6 +89,13 @@ def action_tokens(layout: TokenLayout, action: torch.Tensor, command: torch.Tens
     return torch.stack(out, dim=1)
 
 
+def _per_channel(value) -> float | torch.Tensor:
+    """A float, or [C, 1, 1] for one value per channel."""
+    if isinstance(value, (int, float)):
+        return float(value)
+    return torch.tensor([float(v) for v in value]).reshape(-1, 1, 1)
+
+
 class HFVLA(nn.Module):
     """A ``transformers`` vision-language model (LLaVA-style: ``forward(input_ids, pixel_values,
     attention_mask, ...)`` replacing the ``image_token_id`` placeholders by image features) behind
@@ -104,7 +111,7 @@ class HFVLA(nn.Module):
     def __init__(self, model: nn.Module, layout: TokenLayout, *, frames: int = 1, image_size: int | None = None,
                  image_tokens: int | None = None, image_token_id: int | None = None, tokenizer: Any = None,
                  lora: dict | None = None, modules_to_save: Sequence[str] = ("multi_modal_projector",),
-                 pixel_mean: float = 0.5, pixel_std: float = 0.5):
+                 pixel_mean: float | Sequence[float] = 0.5, pixel_std: float | Sequence[float] = 0.5):
         super().__init__()
         from peft import LoraConfig, get_peft_model  # noqa: PLC0415
 
@@ -122,7 +129,7 @@ class HFVLA(nn.Module):
             image_token_id = getattr(cfg, "image_token_id", None)
             image_token_id = cfg.image_token_index if image_token_id is None else image_token_id
         self.image_token_id = int(image_token_id)
-        self.pixel_mean, self.pixel_std = float(pixel_mean), float(pixel_std)
+        self.pixel_mean, self.pixel_std = _per_channel(pixel_mean), _per_channel(pixel_std)
 
         names = layout_token_names(layout) + [PREV_MARKER, OUT_MARKER]
         base_vocab = model.get_input_embeddings().num_embeddings
@@ -160,7 +167,8 @@ class HFVLA(nn.Module):
         x = F.interpolate(x, size=(self.image_size, self.image_size), mode="bilinear", antialias=True,
                           align_corners=False)
         dtype = next(self.model.parameters()).dtype
-        return ((x - self.pixel_mean) / self.pixel_std).to(dtype)
+        mean, std = (v if isinstance(v, float) else v.to(x.device) for v in (self.pixel_mean, self.pixel_std))
+        return ((x - mean) / std).to(dtype)
 
     def prompt(self, prev_action: torch.Tensor, prev_command: torch.Tensor) -> torch.Tensor:
         """Model ids [B, P]: image placeholders, ``<vd_prev>``, the previous action and command, ``<vd_out>``."""
@@ -288,11 +296,10 @@ class HFVLA(nn.Module):
         return self.decode(VLABatch(image, prev_action, prev_command, ego_status))
 
 
-def build_from_config(hf: dict, layout: TokenLayout, frames: int = 1, channels: int = 3) -> HFVLA:
+def random_model(hf: dict, layout: TokenLayout, frames: int = 1, channels: int = 3) -> tuple[nn.Module, int]:
     """A randomly initialised LLaVA (CLIP vision tower, Llama language model) from the config section
-    ``vla.hf`` behind :class:`HFVLA`: nothing is downloaded. ``base_vocab``: the language model's own
-    vocabulary (its last id is the image placeholder); the position table fits the prompt and the L
-    output tokens."""
+    ``vla.hf`` and its image features per frame. ``base_vocab``: the language model's own vocabulary
+    (its last id is the image placeholder); the position table fits the prompt and the L outputs."""
     from transformers import CLIPVisionConfig, LlamaConfig, LlavaConfig, LlavaForConditionalGeneration  # noqa: PLC0415
 
     image_tokens = (hf["image_size"] // hf["patch_size"]) ** 2  # "default" features: the CLS one dropped
@@ -308,6 +315,57 @@ def build_from_config(hf: dict, layout: TokenLayout, frames: int = 1, channels: 
                               projection_dim=hf["vision_hidden"], initializer_range=hf["init_range"])
     cfg = LlavaConfig(vision_config=vision, text_config=text, image_token_id=hf["base_vocab"] - 1,
                       vision_feature_select_strategy="default", vision_feature_layer=-1, tie_word_embeddings=True)
-    model = LlavaForConditionalGeneration(cfg).eval()
-    return HFVLA(model, layout, frames=frames, image_tokens=image_tokens,
-                 lora={"r": hf["lora_r"], "lora_alpha": hf["lora_alpha"]})
+    return LlavaForConditionalGeneration(cfg).eval(), image_tokens
+
+
+def load_pretrained(folder: str, channels: int = 3) -> tuple[nn.Module, Any, dict]:
+    """A LLaVA-style model saved with ``save_pretrained`` in the local ``folder`` (nothing is
+    downloaded): weights from ``*.safetensors`` only (pickled weights are refused: reading them can
+    run code), no remote code; its tokenizer when the folder has one; the processor's
+    ``image_mean`` / ``image_std`` when it has a ``preprocessor_config.json``."""
+    import json  # noqa: PLC0415
+    from pathlib import Path  # noqa: PLC0415
+
+    from transformers import AutoModelForImageTextToText, AutoTokenizer  # noqa: PLC0415
+
+    from vdrive_eval.errors import input_error  # noqa: PLC0415
+
+    path = Path(folder)
+    if not (path / "config.json").is_file():
+        raise input_error("config key 'vla.hf.pretrained': no config.json (a save_pretrained folder is expected)",
+                          path)
+    if not any(path.glob("*.safetensors")):
+        raise input_error("config key 'vla.hf.pretrained': no .safetensors weights (pickled weights are refused: "
+                          "reading them can run code)", path)
+    try:
+        model = AutoModelForImageTextToText.from_pretrained(path, local_files_only=True, use_safetensors=True,
+                                                            trust_remote_code=False)
+    except (OSError, ValueError, KeyError) as exc:
+        raise input_error(f"config key 'vla.hf.pretrained': cannot load the model ({exc})", path) from None
+    vision = getattr(model.config, "vision_config", None)
+    if vision is None or int(getattr(vision, "num_channels", channels)) != channels:
+        raise input_error(f"config key 'vla.hf.pretrained': the vision tower takes "
+                          f"{getattr(vision, 'num_channels', '?')} channels per image, the data have {channels}", path)
+    tokenizer = None
+    if (path / "tokenizer.json").is_file() or (path / "tokenizer_config.json").is_file():
+        tokenizer = AutoTokenizer.from_pretrained(path, local_files_only=True, trust_remote_code=False)
+    norm = {}
+    proc = path / "preprocessor_config.json"
+    if proc.is_file():
+        spec = json.loads(proc.read_text(encoding="utf-8"))
+        for key, kw in (("image_mean", "pixel_mean"), ("image_std", "pixel_std")):
+            if key in spec:
+                norm[kw] = spec[key]
+    return model.eval(), tokenizer, norm
+
+
+def build_from_config(hf: dict, layout: TokenLayout, frames: int = 1, channels: int = 3) -> HFVLA:
+    """:class:`HFVLA` for the config section ``vla.hf``: the model in the local folder
+    ``pretrained`` (:func:`load_pretrained`), or with ``pretrained`` empty a randomly initialised one
+    (:func:`random_model`). Nothing is downloaded."""
+    lora = {"r": hf["lora_r"], "lora_alpha": hf["lora_alpha"]}
+    if hf["pretrained"]:
+        model, tokenizer, norm = load_pretrained(hf["pretrained"], channels)
+        return HFVLA(model, layout, frames=frames, tokenizer=tokenizer, lora=lora, **norm)
+    model, image_tokens = random_model(hf, layout, frames, channels)
+    return HFVLA(model, layout, frames=frames, image_tokens=image_tokens, lora=lora)
