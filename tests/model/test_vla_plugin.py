@@ -116,15 +116,15 @@ def test_every_stage_and_inference_run_a_vla_that_only_implements_the_protocol(t
     monkeypatch.setitem(models_mod.VLA_BUILDERS, "fake", lambda cfg, layout, shape: FakeVLA(layout, shape))
     monkeypatch.setattr(config_mod, "VLA_KINDS", (*config_mod.VLA_KINDS, "fake"))
     monkeypatch.setattr(FakeVLA, "calls", {})
-    cfg = pipeline.load_config("tiny", {"vla": {"kind": "fake"}})
-    data = random_model_data(48)
+    cfg = pipeline.load_config("tiny", {"vla": {"kind": "fake"}, "policy": {"iterations": 5}, "refine": {"epochs": 1}})
+    data = random_model_data(24)
     summary = pipeline.train(cfg, data, tmp_path / "run", device="cpu", progress=False)
     assert all(v == "trained" for v in summary["stages"].values()), summary["stages"]
     calls = dict(FakeVLA.calls)
-    # pre-training 2 epochs x 3 batches; fine-tuning one pass over the risky samples; the reward
-    # dataset's and the refinement stage's VLA predictions decode once each (48 samples, one batch)
+    # pre-training 2 epochs x 2 batches of 16; fine-tuning one pass over the risky samples; the reward
+    # dataset's and the refinement stage's VLA predictions decode once each (24 samples, one batch)
     n_ft = math.ceil(int(data.has_risky.sum()) / cfg["finetune"]["batch_size"])
-    assert calls["score"] == 2 * 3 + n_ft
+    assert n_ft >= 1 and calls["score"] == 2 * 2 + n_ft
     assert calls["start_preference_stage"] == 1 and calls["reference_log_likelihood"] == 2 * n_ft
     assert calls["decode"] == 2
     state = torch.load(tmp_path / "run" / "vla_finetune.pt", weights_only=True)["state_dict"]
