@@ -34,6 +34,11 @@ returns the ``vdrive-eval/groundtruth`` dict (issue 2, METRICS.md). Per keyframe
 
 All maths is 3-D (quaternions [w, x, y, z], ``ego_pose`` = ego -> global, ``calibrated_sensor`` =
 sensor -> ego), then x, y and the heading of the rotated x axis are kept.
+
+Memory: ``sample_annotation`` (samples x agents records) is read a batch at a time into columns, and
+``write_groundtruth_file`` (``gt build``) writes the ground truth scene by scene, so that neither the
+table's records nor the built samples exist whole (:mod:`vdrive_eval.io.nuscenes_stream`); the
+header's footprint offset (a mean over all samples) comes from a first pass over the calibrations.
 """
 
 from __future__ import annotations
