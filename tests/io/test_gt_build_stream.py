@@ -117,6 +117,24 @@ def test_iter_records_gives_the_records_json_reads(tmp_path_factory, rows, inden
     assert all(0 < len(b) <= batch for b in got)
 
 
+def test_a_late_fallback_gives_the_remaining_records_once(tmp_path, monkeypatch):
+    """A 19-digit integer (within int64: the strict reader accepts it) sends the stream to read_json after
+    several batches; the records not yet given follow, none twice."""
+    rows = [{"token": f"t{i}", "n": i} for i in range(60)]
+    rows[45]["n"] = 1234567890123456789
+    path = tmp_path / "t.json"
+    path.write_text(json.dumps(rows))
+    monkeypatch.setattr(gt_stream, "READ_BYTES", 64)
+    from vdrive_eval.io import files
+
+    calls = []
+    strict = files.read_json
+    monkeypatch.setattr(files, "read_json", lambda p: calls.append(p) or strict(p))
+    got = list(nuscenes_stream.iter_records(path, 4))
+    assert [r for b in got for r in b] == rows
+    assert len(got) == 15 and calls == [path]  # streamed at first, then the strict reader for the rest
+
+
 @pytest.mark.parametrize("text, needle", [
     ('[{"token": "a", "x": NaN}]', "NaN"),
     ('[{"token": "a", "x": 1e999}]', "overflows"),
