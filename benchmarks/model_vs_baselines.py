@@ -7,6 +7,8 @@ main run whose config is unchanged (``train --reuse-from``), and reports L2 at 1
 for every row. Rows:
 
 * baselines: constant velocity, ego-status MLP (trained on the train split's ground truth);
+* reference: an image-free MLP on VDRive's own non-image inputs (its ego-status token, previous
+  action and command; :func:`inputs_mlp`), i.e. what the model could reach without the camera;
 * VDRive with CONFIG;
 * ablations: refinement head Transformer / LSTM / GRU / none; without the risky counterfactual scenes;
   without preference fine-tuning; critic weight ``omega_Q = 0``; and the VLA with / without the
@@ -19,8 +21,8 @@ Usage::
         [--device auto] [--variants all|main] [--out reports/model/model_vs_baselines.md]
 
 Seeds: every seed of ``--seeds`` trains the main config (its ``seed`` key overridden), the
-ego-status MLP (its seed), every ``--extra-configs`` config and the variants of the
-``--seeded-axes`` axes; the first ``--variant-seeds`` seeds train every variant. The table gives
+ego-status MLP (its seed), the ``--extra-configs`` configs (the first ``--extra-seeds`` seeds) and
+the variants of the ``--seeded-axes`` axes; the first ``--variant-seeds`` seeds train every variant. The table gives
 mean +- sd over the seeds a row has (sample sd, n - 1; "-" with one seed), a second table every
 seed's numbers.
 
@@ -95,6 +97,39 @@ COL_TITLES = ["L2 1s (m)", "L2 2s (m)", "L2 3s (m)", "L2 avg (m)", "Col 1s (%)",
               "Col avg (%)"]
 
 
+def inputs_mlp(train, val, seed: int, epochs: int = 3000, hidden: int = 64) -> "np.ndarray":
+    """Trajectories [N_val, T, 2] of an image-free MLP on VDRive's own non-image inputs: the
+    ego-status token's (speed, acceleration, yaw rate; from the camera world's current speed and the
+    previous sample), the previous action and command and the has-previous flag. Two tanh layers,
+    full-batch Adam, MSE; the reference for "the same information as the model without the camera"."""
+    import numpy as np
+    import torch
+
+    def feats(d):
+        has = np.ones(len(d)) if d.has_prev is None else d.has_prev.astype(np.float64)
+        return np.concatenate([d.ego_status / np.array([10.0, 3.0, 0.5]), d.prev_action, d.prev_command,
+                               has[:, None]], axis=1).astype(np.float32)
+
+    g = torch.Generator().manual_seed(seed)
+    x, y = torch.as_tensor(feats(train)), torch.as_tensor(train.trajectory.reshape(len(train), -1))
+    mu, sd = x.mean(0), x.std(0) + 1e-6
+    net = torch.nn.Sequential(torch.nn.Linear(x.shape[1], hidden), torch.nn.Tanh(), torch.nn.Linear(hidden, hidden),
+                              torch.nn.Tanh(), torch.nn.Linear(hidden, y.shape[1]))
+    with torch.no_grad():
+        for p in net.parameters():
+            p.copy_(torch.randn(p.shape, generator=g) / (p.shape[-1] ** 0.5) if p.dim() > 1 else torch.zeros(p.shape))
+    ysd = y.std()
+    opt = torch.optim.Adam(net.parameters(), lr=3e-3, weight_decay=1e-4)
+    for _ in range(epochs):
+        loss = torch.nn.functional.mse_loss(net((x - mu) / sd), y / ysd)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        out = net((torch.as_tensor(feats(val)) - mu) / sd) * ysd
+    return out.numpy().astype(np.float64).reshape(len(val), -1, 2)
+
+
 def _row(name: str, summary: dict, seconds: float | None, seed: int | None = None) -> dict:
     m = summary["metrics"]
     return {"method": name, "seed": seed, "n_evaluated": summary["n_evaluated"], "seconds": seconds,
@@ -161,7 +196,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeded-axes", nargs="*", default=["VLA inputs"],
                     help="ablation axes whose variants train for every seed")
     ap.add_argument("--extra-configs", nargs="*", default=[],
-                    help="more configs (packaged names or files) trained for every seed, one row each")
+                    help="more configs (packaged names or files), one row each")
+    ap.add_argument("--extra-seeds", type=int, default=None,
+                    help="how many of --seeds (the first) train the --extra-configs (default: all)")
     ap.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     ap.add_argument("--variants", default="all", choices=["all", "main"])
     ap.add_argument("--protocol", default="vdrive")
@@ -207,6 +244,15 @@ def main(argv: list[str] | None = None) -> int:
     train_data = load_model_data(data_dir, "train")
     val_data = load_model_data(data_dir, "val")
     resumed = []  # runs resumed entirely from --work (their time is the stored one)
+    from vdrive_eval.io.formats import PRED_FORMAT, PRED_VERSION
+
+    for seed in args.seeds:
+        t = time.perf_counter()
+        traj = inputs_mlp(train_data, val_data, seed)
+        preds = {"format": PRED_FORMAT, "version": PRED_VERSION, "method": "inputs MLP", "frame": "ego",
+                 "predictions": {tok: {"trajectory": [[round(float(a), 4), round(float(b), 4)] for a, b in traj[i]]}
+                                 for i, tok in enumerate(val_data.tokens)}}
+        score("MLP on VDRive's non-image inputs (reference)", preds, time.perf_counter() - t, seed)
 
     def train_run(cfg: dict, run_dir: Path, reuse_from: Path | None = None) -> float | None:
         t = time.perf_counter()
@@ -247,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
         score(main_name, preds, secs, seed)
         if k == 0:
             main_file = keep(preds, main_name)
-        for extra in args.extra_configs:
+        for extra in (args.extra_configs if args.extra_seeds is None or k < args.extra_seeds else []):
             cfg = pipeline.load_config(extra, {"seed": seed})
             run_dir = args.work / f"run_{cfg['name']}_seed{seed}"
             secs = train_run(cfg, run_dir)

@@ -86,6 +86,9 @@ def test_paper_form_is_unchanged_and_missing_inputs_are_refused():
     ({"refine": {"model": {"scale_m": 0}}}, "expected a number > 0"),
     ({"refine": {"model": {"command": "yes"}}}, "expected true or false"),
     ({"refine": {"model": {"ego_status": True}}}, "sees no ego status anywhere"),
+    ({"refine": {"lr_schedule": "linear"}}, "expected constant, cosine"),
+    ({"refine": {"c_noise_m": -0.5}}, "expected a number >= 0"),
+    ({"refine": {"u_noise": "0.3"}}, "expected a finite number"),
 ])
 def test_config_validation(override, message):
     with pytest.raises(InputError, match=message):
@@ -100,8 +103,9 @@ def test_config_accepts_the_extension_with_the_ego_token():
 
 
 def test_tiny_run_with_cv_residual_head_predicts_without_leaks(tmp_path):
-    cfg = pipeline.load_config("tiny", {"vla": {"ego_status": True}, "refine": {"model": {
-        "base": "cv", "ego_status": True, "command": True, "scale_m": 10.0}}})
+    cfg = pipeline.load_config("tiny", {"vla": {"ego_status": True}, "refine": {
+        "lr_schedule": "cosine", "c_noise_m": 1.0, "u_noise": 0.3, "model": {
+            "base": "cv", "ego_status": True, "command": True, "scale_m": 10.0}}})
     pipeline.train(cfg, random_model_data(48), tmp_path / "run", device="cpu", progress=False)
     loaded = pipeline.load_run(tmp_path / "run")
     val = random_model_data(12, seed=1)

@@ -29,6 +29,7 @@ STAGE_SECTIONS = {"tokenizer": ("seed", "threads", "data", "tokenizer"), "vla_pr
                   "refine": ("refine",)}
 REFINE_KINDS = ("transformer", "lstm", "gru", "none")
 REFINE_BASES = ("vla", "cv")
+LR_SCHEDULES = ("constant", "cosine")
 STATE_TRAJECTORIES = ("vla", "pair")
 VLA_KINDS = ("compact", "hf")
 
@@ -66,7 +67,12 @@ DEFAULTS: dict[str, Any] = {
                          "candidates": 50}},
     # refine.model base / ego_status / command / scale_m: extensions beyond the paper's head
     # (vdrive_eval/model/refine.py); the defaults are the paper's c_hat = Decode(...) + c
-    "refine": {"kind": "transformer", "epochs": 30, "batch_size": 64, "lr": 1e-3,
+    # refine.c_noise_m / u_noise: training-time noise on the head's inputs (Gaussian; for c, sd
+    # c_noise_m at the horizon, linear in the step), so that the head does not trust the train split's
+    # VLA trajectories and policy actions more than it can on new data; 0 = off (the paper's training)
+    # refine.lr_schedule: "constant" (as before) or "cosine" (annealed to 0 over the epochs)
+    "refine": {"kind": "transformer", "epochs": 30, "batch_size": 64, "lr": 1e-3, "lr_schedule": "constant",
+               "c_noise_m": 0.0, "u_noise": 0.0,
                "model": {"d_traj": 32, "d_action": 32, "layers": 2, "heads": 4,
                          "base": "vla", "ego_status": False, "command": False, "scale_m": 1.0}},
 }
@@ -161,6 +167,12 @@ def validate_config(raw: Any, source: str) -> dict:
     if rm["base"] not in REFINE_BASES:
         raise input_error(f"config key 'refine.model.base' is {rm['base']!r}: expected {', '.join(REFINE_BASES)}",
                           source)
+    if cfg["refine"]["lr_schedule"] not in LR_SCHEDULES:
+        raise input_error(f"config key 'refine.lr_schedule' is {cfg['refine']['lr_schedule']!r}: expected "
+                          f"{', '.join(LR_SCHEDULES)}", source)
+    for key in ("c_noise_m", "u_noise"):
+        if cfg["refine"][key] < 0:
+            raise input_error(f"config key 'refine.{key}' is {cfg['refine'][key]}: expected a number >= 0", source)
     if rm["scale_m"] <= 0:
         raise input_error(f"config key 'refine.model.scale_m' is {rm['scale_m']}: expected a number > 0", source)
     if rm["base"] == "cv" and not rm["ego_status"]:
