@@ -110,6 +110,8 @@ def inputs_mlp(train, val, seed: int, epochs: int = 3000, hidden: int = 64) -> "
         return np.concatenate([d.ego_status / np.array([10.0, 3.0, 0.5]), d.prev_action, d.prev_command,
                                has[:, None]], axis=1).astype(np.float32)
 
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # a tiny full-batch problem: more threads only wait on each other
     g = torch.Generator().manual_seed(seed)
     x, y = torch.as_tensor(feats(train)), torch.as_tensor(train.trajectory.reshape(len(train), -1))
     mu, sd = x.mean(0), x.std(0) + 1e-6
@@ -127,6 +129,7 @@ def inputs_mlp(train, val, seed: int, epochs: int = 3000, hidden: int = 64) -> "
         opt.step()
     with torch.no_grad():
         out = net((torch.as_tensor(feats(val)) - mu) / sd) * ysd
+    torch.set_num_threads(threads)
     return out.numpy().astype(np.float64).reshape(len(val), -1, 2)
 
 
