@@ -121,8 +121,10 @@ def _parse_float(text: str) -> float:
     return value
 
 
-def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> Path:
+def write_bytes_atomic(path: str | os.PathLike, data: Any) -> Path:
     """Write ``data`` to ``path`` through a temporary file in the same folder and an atomic rename.
+    ``data``: bytes (or a buffer), or a callable that writes into the binary file handle it is given
+    (an archive written straight to disk, never whole in memory).
 
     Missing parent folders are created. A path that cannot be written (a read-only folder, a parent
     that is a file, a path that is a folder, a full disk) is an InputError naming the path; nothing
@@ -144,7 +146,7 @@ def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> Path:
     try:
         os.chmod(tmp, 0o666 & ~umask)
         with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
+            data(fh) if callable(data) else fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -367,12 +369,18 @@ def check_magnitude(arr: "np.ndarray", file: object = None, record: object = Non
                     limit: float = MAX_ABS_VALUE, unit: str = "m") -> None:
     """InputError when a finite entry of ``arr`` is beyond ``limit`` in magnitude (NaN entries are ignored)."""
     a = np.asarray(arr, dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        big = np.abs(a) > limit
-    if big.any():
-        where_ = tuple(int(i) for i in np.argwhere(big)[0])
-        raise input_error(f"{a[where_]:g} at {list(where_)} is beyond +/-{limit:g} {unit}: not a plausible value",
-                          file, record, field)
+    flat = a.reshape(-1)  # a view for the arrays read (contiguous); blocks keep the temporaries small
+    for lo in range(0, flat.size, _CHECK_BLOCK):
+        with np.errstate(invalid="ignore"):
+            big = np.abs(flat[lo:lo + _CHECK_BLOCK]) > limit
+        if big.any():
+            where_ = tuple(int(i) for i in np.unravel_index(lo + int(np.argmax(big)), a.shape))
+            raise input_error(f"{a[where_]:g} at {list(where_)} is beyond +/-{limit:g} {unit}: not a plausible value",
+                              file, record, field)
+
+
+#: elements per block of the whole-array checks (8 MB of float64 temporaries at most).
+_CHECK_BLOCK = 1 << 20
 
 
 def real_array(value: Any, file: object = None, record: object = None, field: object = None):

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import operator
+import re
 from dataclasses import dataclass, replace
 from functools import partial
 from itertools import chain
@@ -33,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from vdrive_eval.geometry import frames
-from vdrive_eval.errors import input_error
+from vdrive_eval.errors import InputError, input_error
 from vdrive_eval.io.files import require_file
 from vdrive_eval.io.files import check_header
 from vdrive_eval.types import COMMANDS, Frame
@@ -72,6 +73,40 @@ class SampleMap:
                          tuple(tuple(f(r) for r in poly) for poly in self.drivable_parts))
 
 
+class MapText(str):
+    """A sample record's ``map`` object kept as its compact JSON text (``json.dumps`` with separators
+    ``(",", ":")``) once it is parsed into :attr:`GroundTruth.maps`: about a tenth of the memory of the
+    nested lists (20,000 samples: 44 MB of text, not 400 MB of Python floats). The text is that of the
+    object as read, so nothing in it is lost or changed (extra keys such as ``patch_half_m``, integers
+    where floats are usual); :func:`record_map` decodes it, the ``.npz`` writer writes it as the JSON
+    object it is, and :func:`groundtruth_from_dict` accepts a record holding one."""
+
+    __slots__ = ()
+
+
+def _compact_json(obj: Any) -> str:
+    import json  # noqa: PLC0415
+
+    return json.dumps(obj, separators=(",", ":"))
+
+
+def record_map(record: dict[str, Any]) -> Any:
+    """A sample record's ``map`` as the JSON object it was read as (None when it has none)."""
+    import json  # noqa: PLC0415
+
+    m = record.get("map")
+    return json.loads(m) if type(m) is MapText else m
+
+
+def _keep_record(s: dict[str, Any], version: int) -> dict[str, Any]:
+    """A sample record as GroundTruth.samples holds it: without its agents (those are the arrays), its map
+    (version 2 and later, parsed into GroundTruth.maps) as :class:`MapText`."""
+    out = {k: v for k, v in s.items() if k != "agents"}
+    if version >= 2 and isinstance(out.get("map"), dict):
+        out["map"] = MapText(_compact_json(out["map"]))
+    return out
+
+
 @dataclass(frozen=True)
 class GroundTruth:
     """Ground truth of N samples as arrays (all positions in ``frame`` of each current sample).
@@ -86,7 +121,8 @@ class GroundTruth:
         agent_size: [M, 2] (length, width) m.
         agent_present: [M, 3] current (x, y, yaw), NaN when not annotated now.
         agent_future: [M, T, 3], NaN where not annotated at that future keyframe.
-        samples: the sample records without their agents (for ego_status, ego_past and unknown extra keys).
+        samples: the sample records without their agents (for ego_status, ego_past and unknown extra keys);
+            a version-2+ record's ``map`` is its :class:`MapText` (its JSON text; the parsed layers are ``maps``).
     """
 
     source: str
@@ -550,7 +586,10 @@ def groundtruth_from_dict(raw: Any, source: str = "<ground truth>") -> GroundTru
         if pts is not None:
             a_lidar.append(pts[0])
             a_radar.append(pts[1])
-        maps.append(parse_sample_map(s["map"], f, rec) if version >= 2 and s.get("map") is not None else None)
+        raw_map = s.get("map")
+        if type(raw_map) is MapText:  # a record of a GroundTruth's samples, given back
+            raw_map = record_map(s)
+        maps.append(parse_sample_map(raw_map, f, rec) if version >= 2 and raw_map is not None else None)
         a_sample.append(np.full(len(cats), i, dtype=np.int64))
         a_cat += cats
         a_inst += insts
@@ -566,13 +605,12 @@ def groundtruth_from_dict(raw: Any, source: str = "<ground truth>") -> GroundTru
         footprint_offset_m=np.full(n, ego_off), tokens=np.array(tokens, dtype=object), scenes=np.array(scenes, dtype=object),
         commands=np.array(commands, dtype=object), timestamps_us=np.array(stamps, dtype=np.int64),
         lidar_to_ego=l2e, ego_future=fut, ego_future_valid=valid,
-        agent_sample=a_sample, agent_category=np.array(a_cat, dtype=object),
-        agent_instance=np.array(a_inst, dtype=object),
+        agent_sample=a_sample, agent_category=shared_strings(a_cat), agent_instance=shared_strings(a_inst),
         agent_size=np.concatenate(a_size).reshape(m, 2) if m else np.zeros((0, 2)),
         agent_present=np.concatenate(a_pres).reshape(m, 3) if m else np.zeros((0, 3)),
         agent_future=np.concatenate(a_fut).reshape(m, T, 3) if m else np.zeros((0, T, 3)),
-        # the records without their agents (those are the arrays above): half the memory, as in the .npz
-        samples=tuple({k: v for k, v in s.items() if k != "agents"} for s in samples), version=version,
+        # the records without their agents (those are the arrays above), maps as their JSON text
+        samples=tuple(_keep_record(s, version) for s in samples), version=version,
         agent_lidar_pts=_count_array(a_lidar, counted, T),
         agent_radar_pts=_count_array(a_radar, counted, T),
         maps=tuple(maps) if any(mp is not None for mp in maps) else None,
@@ -608,7 +646,6 @@ def save_groundtruth_npz(gt: GroundTruth, path: str | Path) -> Path:
     It holds the arrays plus the sample records without their agents (JSON), uncompressed, and loads
     an order of magnitude faster than the JSON interchange file.
     """
-    import io  # noqa: PLC0415
     import json  # noqa: PLC0415
 
     from vdrive_eval.io.files import write_bytes_atomic  # noqa: PLC0415
@@ -616,19 +653,34 @@ def save_groundtruth_npz(gt: GroundTruth, path: str | Path) -> Path:
     header = {"format": GT_FORMAT + "+npz", "version": GT_VERSION, "source_version": gt.version,
               "frame": gt.frame, "dt_s": gt.dt_s,
               "horizon": gt.horizon, "ego_length_m": gt.ego_length_m, "ego_width_m": gt.ego_width_m}
-    records = [{k: v for k, v in s.items() if k != "agents"} for s in gt.samples]
     arrays = {k: np.asarray(getattr(gt, k)) for k in _ARRAYS}
     if gt.has_point_counts:
         arrays["agent_lidar_pts"] = gt.agent_lidar_pts
         arrays["agent_radar_pts"] = gt.agent_radar_pts
     for k in ("tokens", "scenes", "commands", "agent_category", "agent_instance"):
         arrays[k] = arrays[k].astype(str)
-    buf = io.BytesIO()
     # stored, not deflated: inflating was a third of the load time, and the disk is cheaper than the CPU
     # the records as UTF-8 bytes: a numpy string array would take 4 bytes a character
-    text = json.dumps(records, separators=(",", ":")).encode("utf-8")
-    np.savez(buf, header=np.array(json.dumps(header)), records=np.frombuffer(text, dtype=np.uint8), **arrays)
-    return write_bytes_atomic(path, buf.getbuffer())  # a view: no second copy of the archive
+    text = _records_json(gt.samples).encode("utf-8")
+    # written straight into the temporary file (the bytes np.savez gives a BytesIO), not held in memory
+    return write_bytes_atomic(path, lambda fh: np.savez(fh, header=np.array(json.dumps(header)),
+                                                        records=np.frombuffer(text, dtype=np.uint8), **arrays))
+
+
+def _records_json(samples) -> str:
+    """``json.dumps([records without agents], separators=(",", ":"))``, each :class:`MapText` written as the
+    JSON object whose text it is (the same bytes as before it was kept as text), one record at a time."""
+    import json  # noqa: PLC0415
+
+    enc = json.JSONEncoder(separators=(",", ":")).encode  # json.dumps' defaults
+    out = []
+    for s in samples:
+        if any(type(v) is MapText for v in s.values()) and all(type(k) is str for k in s):
+            out.append("{" + ",".join(f"{enc(k)}:{v if type(v) is MapText else enc(v)}"
+                                      for k, v in s.items() if k != "agents") + "}")
+        else:
+            out.append(enc({k: record_map(s) if type(v) is MapText else v for k, v in s.items() if k != "agents"}))
+    return "[" + ",".join(out) + "]"
 
 
 def _load_npz(path: Path) -> GroundTruth:
@@ -637,23 +689,114 @@ def _load_npz(path: Path) -> GroundTruth:
     # archive-level checks (zip, sizes, object arrays) in read_npz; field checks in _check_npz
     z = read_npz(path, ("header", "records") + _ARRAYS, ("agent_lidar_pts", "agent_radar_pts"),
                  what="a vdrive-eval compact ground-truth file (vdrive-eval gt pack)")
-    header, records = (_npz_json(z.pop(k), path, k) for k in ("header", "records"))
-    arrays = z
+    header = _npz_json(z.pop("header"), path, "header")
     if not isinstance(header, dict):
         raise input_error("expected a JSON object", path, field="header")
     if header.get("format") != GT_FORMAT + "+npz" or header.get("version") not in GT_VERSIONS:
         raise input_error(f"format {header.get('format')!r} v{header.get('version')} is not supported", path, field="format")
+    version = header.get("source_version", header.get("version"))
+    # one record at a time, each map parsed and kept as its text: never all the records' nested lists at once
+    records, maps, map_error = _npz_records(z.pop("records"), path, version if version in GT_VERSIONS else 1)
+    arrays = z
     _check_npz(header, records, arrays, path)
-    for k in ("tokens", "scenes", "commands", "agent_category", "agent_instance"):
+    if map_error is not None:  # after the checks above, as when the maps were parsed after them
+        raise map_error
+    for k in ("tokens", "scenes", "commands"):
         arrays[k] = arrays[k].astype(object)
-    arrays["agent_category"] = shared_strings(arrays["agent_category"])  # one object per category name
-    version = int(header.get("source_version", header.get("version")))
-    maps = [None if r.get("map") is None else parse_sample_map(r["map"], str(path), f"sample '{r.get('token')}'")
-            for r in records] if version >= 2 else []
+    for k in ("agent_category", "agent_instance"):  # one object per category name, per instance token
+        arrays[k] = shared_strings(arrays[k])
+    version = int(version)
     return GroundTruth(source=str(path), frame=header["frame"], dt_s=header["dt_s"], horizon=header["horizon"],
                        ego_length_m=header["ego_length_m"], ego_width_m=header["ego_width_m"],
                        samples=tuple(records), version=version,
                        maps=tuple(maps) if any(m is not None for m in maps) else None, **arrays)
+
+
+def _npz_records(arr: np.ndarray, path: Path, version: int) -> tuple[Any, list, Exception | None]:
+    """The ``records`` of the compact form read one record at a time: (records, their SampleMaps
+    ([] before version 2), the first map's InputError or None). Each version-2+ record's map becomes
+    its :class:`MapText` once parsed, so that the nested lists of all the maps never exist at once.
+    Whatever the record-by-record scan does not take is read whole by :func:`_npz_json` (which names
+    what is wrong, or gives what :func:`_check_npz` refuses)."""
+    import json  # noqa: PLC0415
+
+    from vdrive_eval.io.files import _parse_float, _parse_int, _reject_constant  # noqa: PLC0415
+
+    take = _MapTaker(str(path), version)
+    text = None
+    if arr.dtype == np.uint8 and arr.ndim == 1:
+        try:
+            text = str(memoryview(np.ascontiguousarray(arr)), "utf-8")
+        except UnicodeDecodeError:
+            text = None  # _npz_json names the byte
+    if text is None:
+        records = _npz_json(arr, path, "records")
+        return take.all(records), take.maps, take.error
+    del arr
+    scan = json.JSONDecoder(parse_constant=_reject_constant, parse_float=_parse_float, parse_int=_parse_int).scan_once
+    ws = _JSON_WS.match
+    records = []
+    try:
+        i = ws(text, 0).end()
+        if text[i:i + 1] != "[":
+            raise ValueError("not a list")
+        i = ws(text, i + 1).end()
+        if text[i:i + 1] == "]":
+            i += 1
+        else:
+            while True:
+                r, i = scan(text, i)
+                if type(r) is not dict:
+                    raise ValueError("not an object")
+                records.append(take(r))
+                i = ws(text, i).end()
+                if text[i:i + 1] == "]":
+                    i += 1
+                    break
+                if text[i:i + 1] != ",":
+                    raise ValueError("expected , or ]")
+                i = ws(text, i + 1).end()
+        if ws(text, i).end() != len(text):
+            raise ValueError("extra data")
+    except (ValueError, StopIteration, RecursionError):
+        del records
+        take = _MapTaker(str(path), version)
+        records = _npz_json(np.frombuffer(text.encode("utf-8"), dtype=np.uint8), path, "records")
+        return take.all(records), take.maps, take.error
+    return records, take.maps, take.error
+
+
+class _MapTaker:
+    """Parses each record's map (version 2 and later) into ``maps`` and keeps it as its MapText; the first
+    map error is kept in ``error`` (raised after the record checks, which come first)."""
+
+    def __init__(self, f: str, version: int) -> None:
+        self.f, self.version, self.maps, self.error = f, version, [], None
+
+    def __call__(self, r: dict) -> dict:
+        if self.version < 2:
+            return r
+        raw = r.get("map")
+        if raw is None:
+            self.maps.append(None)
+            return r
+        if self.error is None:
+            try:
+                self.maps.append(parse_sample_map(raw, self.f, f"sample '{r.get('token')}'"))
+            except InputError as exc:
+                self.error = exc
+        if isinstance(raw, dict):
+            r["map"] = MapText(_compact_json(raw))
+        return r
+
+    def all(self, records: Any) -> Any:
+        """Every record of a whole-parsed ``records`` (left as it is when it is not a list of objects)."""
+        if isinstance(records, list) and all(type(r) is dict for r in records):
+            return [self(r) for r in records]
+        return records
+
+
+_JSON_WS = re.compile(r"[ \t\n\r]*")
 
 
 def _npz_json(arr: np.ndarray, path: Path, key: str) -> Any:
@@ -717,10 +860,13 @@ def _check_npz(header: dict, records: Any, a: dict[str, np.ndarray], path: Path)
     if ("agent_lidar_pts" in a) != ("agent_radar_pts" in a):
         raise input_error("has only one of agent_lidar_pts and agent_radar_pts", f)
     for k in ("lidar_to_ego", "ego_future", "footprint_offset_m", "agent_size"):
-        bad = ~np.isfinite(a[k])
-        if bad.any():
-            i = int(np.argwhere(bad)[0][0])
-            raise input_error("holds NaN or infinite numbers", f, f"row {i}", k)
+        lo = 0
+        for block in _row_blocks(a[k]):
+            bad = ~np.isfinite(block)
+            if bad.any():
+                i = lo + int(np.argwhere(bad)[0][0])
+                raise input_error("holds NaN or infinite numbers", f, f"row {i}", k)
+            lo += len(block)
     if not (a["agent_size"] > 0).all():
         raise input_error("box sizes must be positive", f, field="agent_size")
     from vdrive_eval.io.files import check_magnitude  # noqa: PLC0415
@@ -728,9 +874,10 @@ def _check_npz(header: dict, records: Any, a: dict[str, np.ndarray], path: Path)
     for k in ("lidar_to_ego", "ego_future", "footprint_offset_m", "agent_size", "agent_present", "agent_future"):
         check_magnitude(a[k], f, None, k)
     for k in ("agent_present", "agent_future"):
-        finite = np.isfinite(a[k])
-        if (np.isinf(a[k]).any()) or (finite.any(axis=-1) != finite.all(axis=-1)).any():
-            raise input_error("a pose must be three finite numbers or all NaN (missing)", f, field=k)
+        for block in _row_blocks(a[k]):  # blocks: no whole-array temporaries
+            finite = np.isfinite(block)
+            if (np.isinf(block).any()) or (finite.any(axis=-1) != finite.all(axis=-1)).any():
+                raise input_error("a pose must be three finite numbers or all NaN (missing)", f, field=k)
     if m and (a["agent_sample"].min() < 0 or a["agent_sample"].max() >= n):
         raise input_error(f"sample index outside 0..{n - 1}", f, field="agent_sample")
     if m and (np.diff(a["agent_sample"].astype(np.int64)) < 0).any():
@@ -752,11 +899,28 @@ def _check_npz(header: dict, records: Any, a: dict[str, np.ndarray], path: Path)
             check_ego_fields(r, f, f"sample '{tok}'")
 
 
-def shared_strings(arr: np.ndarray) -> np.ndarray:
-    """An object array of strings whose equal entries are one object (a few names over many agents)."""
+def _row_blocks(arr: np.ndarray, elements: int = 1 << 20):
+    """Consecutive row slices (views) of ``arr`` of about ``elements`` entries each (one block when 0-d or empty)."""
+    if arr.ndim == 0 or arr.shape[0] == 0:
+        yield arr
+        return
+    step = max(1, elements // max(1, arr[:1].size))
+    for lo in range(0, arr.shape[0], step):
+        yield arr[lo:lo + step]
+
+
+def shared_strings(arr) -> np.ndarray:
+    """An object array of strings (from an array or a list of them) whose equal entries are one object:
+    a few category names, and each instance's token over the many samples it appears in. Converted a
+    block at a time (a string array's own Python strings never all exist at once)."""
     canon: dict[str, str] = {}
     out = np.empty(len(arr), dtype=object)
-    out[:] = [canon.setdefault(c, c) for c in arr.tolist()]
+    if not isinstance(arr, np.ndarray):
+        out[:] = [canon.setdefault(c, c) for c in arr]
+        return out
+    step = 1 << 16
+    for lo in range(0, len(arr), step):
+        out[lo:lo + step] = [canon.setdefault(c, c) for c in arr[lo:lo + step].tolist()]
     return out
 
 

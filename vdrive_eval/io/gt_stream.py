@@ -223,7 +223,8 @@ def _concat(parts: list, source: str):
         if isinstance(v0, np.ndarray):
             if not all(isinstance(v, np.ndarray) for v in vals):
                 return None
-            out[f.name] = np.concatenate(vals) if len(parts) > 1 else v0
+            del v0
+            out[f.name] = _join(vals)
         elif isinstance(v0, tuple) or (v0 is None and not f.name.startswith("agent_")
                                        and any(isinstance(v, tuple) for v in vals)):
             # per-sample tuples (samples, maps); a chunk without any (None) stands for Nones
@@ -240,9 +241,30 @@ def _concat(parts: list, source: str):
         else:
             return None
     out["source"] = source
-    if isinstance(out.get("agent_category"), np.ndarray) and out["agent_category"].dtype == object:
-        out["agent_category"] = shared_strings(out["agent_category"])
+    for k in ("agent_category", "agent_instance"):  # one object per name across the chunks too
+        if isinstance(out.get(k), np.ndarray) and out[k].dtype == object:
+            out[k] = shared_strings(out[k])
     return type(first)(**out)
+
+
+def _join(vals: list) -> np.ndarray:
+    """``np.concatenate(vals)``, each block let go (``vals[i] = None``) as soon as it is copied: the new
+    array's pages are only touched as it fills, so the join takes about one copy's memory, not two."""
+    first = vals[0]
+    if len(vals) == 1:
+        return first
+    if first.ndim == 0 or any(v.ndim != first.ndim or v.shape[1:] != first.shape[1:] or v.dtype != first.dtype
+                              for v in vals):
+        return np.concatenate(vals)  # promotes dtypes (or raises) as before
+    del first
+    out = np.empty((sum(len(v) for v in vals),) + vals[0].shape[1:], dtype=vals[0].dtype)
+    lo = 0
+    for i in range(len(vals)):
+        v, vals[i] = vals[i], None
+        out[lo:lo + len(v)] = v
+        lo += len(v)
+        del v
+    return out
 
 
 def file_digest(path: Path) -> str:
