@@ -658,13 +658,25 @@ def save_groundtruth_npz(gt: GroundTruth, path: str | Path) -> Path:
         arrays["agent_lidar_pts"] = gt.agent_lidar_pts
         arrays["agent_radar_pts"] = gt.agent_radar_pts
     for k in ("tokens", "scenes", "commands", "agent_category", "agent_instance"):
-        arrays[k] = arrays[k].astype(str)
+        arrays[k] = _AsStr(arrays[k])  # converted as np.savez reaches it: one string copy at a time
     # stored, not deflated: inflating was a third of the load time, and the disk is cheaper than the CPU
     # the records as UTF-8 bytes: a numpy string array would take 4 bytes a character
     text = _records_json(gt.samples).encode("utf-8")
     # written straight into the temporary file (the bytes np.savez gives a BytesIO), not held in memory
     return write_bytes_atomic(path, lambda fh: np.savez(fh, header=np.array(json.dumps(header)),
                                                         records=np.frombuffer(text, dtype=np.uint8), **arrays))
+
+
+class _AsStr:
+    """An object array that ``np.asanyarray`` turns into its fixed-width string copy only when asked
+    (``np.savez`` converts and writes its members one by one, so the copies are never all alive)."""
+
+    def __init__(self, a: np.ndarray) -> None:
+        self.a = a
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        out = self.a.astype(str)
+        return out if dtype is None else out.astype(dtype)
 
 
 def _records_json(samples) -> str:

@@ -407,6 +407,75 @@ def _same(a: Any, b: Any) -> bool:
     return type(a) is type(b) and a == b
 
 
+_FP_BLOCK = 1 << 20  # array entries hashed at a time (no whole-array temporaries)
+
+
+def _fp_update(h, v: Any) -> None:
+    """Feed ``v`` into hash ``h`` so that two values get the same digest exactly when :func:`_same`
+    holds for them (NaN as one NaN, -0.0 as 0.0, dict keys in sorted order), up to hash collisions."""
+    if isinstance(v, np.ndarray):
+        h.update(f"A{v.dtype.str}{v.shape}".encode())
+        flat = v.reshape(-1)
+        for i in range(0, flat.size, _FP_BLOCK):
+            blk = flat[i:i + _FP_BLOCK]
+            if v.dtype.kind == "O":
+                for x in blk.tolist():
+                    _fp_update(h, x)
+            elif v.dtype.kind in "fc":
+                blk = blk + 0  # -0.0 -> 0.0
+                nan = np.isnan(blk)
+                if nan.any():
+                    blk = np.where(nan, np.nan, blk)
+                h.update(np.ascontiguousarray(blk).tobytes())
+            else:
+                h.update(np.ascontiguousarray(blk).tobytes())
+    elif dataclasses.is_dataclass(v) and not isinstance(v, type):
+        h.update(f"D{type(v).__qualname__}".encode())
+        for f in dataclasses.fields(v):
+            h.update(f.name.encode())
+            _fp_update(h, getattr(v, f.name))
+    elif isinstance(v, (list, tuple)):
+        h.update(f"L{len(v)}[".encode())
+        for x in v:
+            _fp_update(h, x)
+        h.update(b"]")
+    elif isinstance(v, dict):
+        h.update(f"M{len(v)}{{".encode())
+        for k in sorted(v, key=repr):
+            _fp_update(h, k)
+            _fp_update(h, v[k])
+        h.update(b"}")
+    elif isinstance(v, float) and v != v:
+        h.update(b"Fnan")
+    elif isinstance(v, float) and v == 0:
+        h.update(b"F0")  # -0.0 == 0.0
+    else:
+        h.update(f"{type(v).__qualname__}:{v!r};".encode())
+
+
+def fingerprint(gt: Any) -> str:
+    """A digest of a ground truth's every value: equal for two ground truths exactly when :func:`_same`
+    holds (so the cache check can let one copy go before reading the other)."""
+    h = hashlib.blake2b(digest_size=32)
+    _fp_update(h, gt)
+    return h.hexdigest()
+
+
+def _give_back_freed_memory() -> None:
+    """Return the freed heap to the system where the C library can (glibc's ``malloc_trim``): the
+    JSON copy's millions of small objects are gone, but their pages would stay counted in the
+    process's memory while the compact copy is read and the metrics run. Elsewhere a no-op."""
+    import ctypes  # noqa: PLC0415
+    import sys  # noqa: PLC0415
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
 def load_json_fast(path: Path):
     """The ground truth of JSON ``path`` from the cache or :func:`load_json`; None: read it strictly."""
     from dataclasses import replace  # noqa: PLC0415
@@ -437,15 +506,26 @@ def load_json_fast(path: Path):
     gt = load_json(path)
     mismatch = cached.with_suffix(".mismatch")
     if gt is not None and not mismatch.exists():
+        # write the copy, then check it by digest: the JSON's copy is let go before the compact one is
+        # read back (holding both was the first run's memory peak), and the copy read back is returned
+        source = gt.source
         try:
             folder.mkdir(parents=True, exist_ok=True)
             groundtruth.save_groundtruth_npz(gt, cached)
-            if not _same(replace(groundtruth.load_groundtruth_npz(cached), source=gt.source), gt):
-                cached.unlink()  # the compact form does not hold everything this file holds
-                mismatch.write_bytes(b"")
+            want = fingerprint(gt)
+            gt = None
+            _give_back_freed_memory()
+            back = replace(groundtruth.load_groundtruth_npz(cached), source=source)
+            if fingerprint(back) == want:
+                return back
+            back = None
+            cached.unlink()  # the compact form does not hold everything this file holds
+            mismatch.write_bytes(b"")
         except (InputError, OSError, ValueError, KeyError):
             try:
                 cached.unlink()
             except OSError:
                 pass
+        if gt is None:  # let go above: read the JSON again (only after a failed or refused copy)
+            gt = load_json(path)
     return gt
