@@ -3,7 +3,8 @@
 A synthetic nuScenes dataroot of 500 scenes of 39-41 keyframes (``vdrive-eval synth``; made in a
 temporary folder unless --dataroot names one) is turned into a ground truth with ``gt build``
 (JSON, and the compact ``.npz`` form), then evaluated with ``openloop`` on both forms (the JSON
-with the cache off, so that it is really parsed) against constant-velocity predictions. Every
+with the cache off, so that it is really parsed; then with the cache on, its first run writing the
+compact copy and a later one reading it) against constant-velocity predictions. Every
 figure is the median of --repeat runs of the whole process, from GNU ``/usr/bin/time``. The table
 goes to --out (default benchmarks/results/load_20k.md).
 
@@ -69,6 +70,14 @@ def main() -> None:
         ol = [exe, "openloop", str(preds), "--format", "json", "--gt"]
         rows += [("`openloop --gt gt.json` (cache off)", median_run(ol + [str(gt_json)], args.repeat, env_off)),
                  ("`openloop --gt gt.npz`", median_run(ol + [str(gt_npz)], args.repeat, env_off))]
+        # the default: the cache on; its first run writes the compact copy (a fresh cache folder each time)
+        firsts = []
+        for k in range(args.repeat):
+            env_on = dict(os.environ, VDRIVE_EVAL_CACHE="1", VDRIVE_EVAL_CACHE_DIR=str(tmp / f"cache{k}"))
+            firsts.append(run(ol + [str(gt_json)], env_on))
+        rows += [("`openloop --gt gt.json` (cache on, first run: writes the copy)",
+                  tuple(statistics.median(r[j] for r in firsts) for j in range(3))),
+                 ("`openloop --gt gt.json` (cache on, later runs)", median_run(ol + [str(gt_json)], args.repeat, env_on))]
         size_json, size_npz = gt_json.stat().st_size / 1e6, gt_npz.stat().st_size / 1e6
     out = [f"{n:,} samples, {agents / n:.1f} agents each on average ({args.scenes} synthetic scenes, ground truth "
            f"v{head.get('version')}: {size_json:.0f} MB JSON, {size_npz:.0f} MB `.npz`); median of {args.repeat} runs "
