@@ -196,6 +196,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds (config key 'seed')")
     ap.add_argument("--variant-seeds", type=int, default=1,
                     help="how many of --seeds (the first) train every ablation variant")
+    ap.add_argument("--variant-index", type=int, nargs="*", default=None,
+                    help="train only these variants (indices into variants(), default all)")
     ap.add_argument("--seeded-axes", nargs="*", default=["VLA inputs"],
                     help="ablation axes whose variants train for every seed")
     ap.add_argument("--extra-configs", nargs="*", default=[],
@@ -305,6 +307,8 @@ def main(argv: list[str] | None = None) -> int:
             continue
         for i, (axis, main_label, name, overrides) in enumerate(variants(main_cfg)):
             if k >= args.variant_seeds and axis not in args.seeded_axes:
+                continue
+            if args.variant_index is not None and i not in args.variant_index:
                 continue
             cfg = pipeline.load_config(args.config, {**overrides, "seed": seed})
             run_dir = args.work / f"variant_{i}_seed{seed}"
