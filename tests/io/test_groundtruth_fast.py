@@ -3,10 +3,10 @@ the same arrays and records on good files, the same one-line error on bad ones."
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 import os
+from copy import deepcopy
 from dataclasses import replace
 
 import numpy as np
@@ -438,7 +438,7 @@ _VALUES = st.recursive(
 @settings(max_examples=300, deadline=None)
 def test_fingerprint_agrees_with_the_deep_equality(a, b):
     assert (gt_stream.fingerprint(a) == gt_stream.fingerprint(b)) == gt_stream._same(a, b)
-    assert gt_stream.fingerprint(a) == gt_stream.fingerprint(copy.deepcopy(a))
+    assert gt_stream.fingerprint(a) == gt_stream.fingerprint(deepcopy(a))
 
 
 def test_fingerprint_edge_cases():
