@@ -6,9 +6,10 @@ import json
 import math
 import os
 import tempfile
+from contextlib import contextmanager
 from itertools import chain
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -121,10 +122,10 @@ def _parse_float(text: str) -> float:
     return value
 
 
-def write_bytes_atomic(path: str | os.PathLike, data: Any) -> Path:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and an atomic rename.
-    ``data``: bytes (or a buffer), or a callable that writes into the binary file handle it is given
-    (an archive written straight to disk, never whole in memory).
+@contextmanager
+def atomic_output(path: str | os.PathLike, buffering: int = -1) -> Iterator[Any]:
+    """A binary file handle on a temporary file beside ``path``, renamed to ``path`` when the block
+    ends without an error and removed otherwise.
 
     Missing parent folders are created. A path that cannot be written (a read-only folder, a parent
     that is a file, a path that is a folder, a full disk) is an InputError naming the path; nothing
@@ -145,8 +146,8 @@ def write_bytes_atomic(path: str | os.PathLike, data: Any) -> Path:
     os.umask(umask)
     try:
         os.chmod(tmp, 0o666 & ~umask)
-        with os.fdopen(fd, "wb") as fh:
-            data(fh) if callable(data) else fh.write(data)
+        with os.fdopen(fd, "wb", buffering=buffering) as fh:
+            yield fh
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -158,7 +159,16 @@ def write_bytes_atomic(path: str | os.PathLike, data: Any) -> Path:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
-    return path
+
+
+def write_bytes_atomic(path: str | os.PathLike, data: Any) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and an atomic rename
+    (:func:`atomic_output`: parents created, unwritable paths one InputError, nothing left behind).
+    ``data``: bytes (or a buffer), or a callable that writes into the binary file handle it is given
+    (an archive written straight to disk, never whole in memory)."""
+    with atomic_output(path) as fh:
+        data(fh) if callable(data) else fh.write(data)
+    return Path(path)
 
 
 def make_output_folder(path: str | os.PathLike) -> Path:

@@ -26,14 +26,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
 import numpy as np
 
 from vdrive_eval.errors import InputError, input_error
+from vdrive_eval.io.files import atomic_output
 
 #: records per batch of a streamed table.
 BATCH_RECORDS = 8192
@@ -275,41 +274,6 @@ class Annotations:
 # --------------------------------------------------------------------------------------- writing
 
 
-@contextmanager
-def atomic_output(path: str | os.PathLike, buffering: int = WRITE_BUFFER) -> Iterator[Any]:
-    """A binary file handle on a temporary file beside ``path``, renamed to ``path`` when the block
-    ends without an error and removed otherwise (the conventions of
-    :func:`vdrive_eval.io.files.write_bytes_atomic`: parents created, mode 0666 less the umask, an
-    unwritable path one InputError naming it, an existing file unchanged on failure)."""
-    path = Path(path)
-    try:
-        if path.is_dir():
-            raise input_error("is a folder, expected a file path to write", path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except (FileExistsError, NotADirectoryError):
-        raise input_error("cannot write here: a parent of this path is a file, not a folder", path) from None
-    except OSError as exc:
-        raise input_error(f"cannot write here: {exc.strerror or exc}", path) from None
-    umask = os.umask(0)
-    os.umask(umask)
-    try:
-        os.chmod(tmp, 0o666 & ~umask)
-        with os.fdopen(fd, "wb", buffering=buffering) as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except OSError as exc:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise input_error(f"cannot write here: {exc.strerror or exc}", path) from None
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 class Counts:
     """What was written: samples, agent entries and the scenes seen (for the command's summary)."""
 
@@ -329,7 +293,7 @@ def write_json(path: str | os.PathLike, head: dict[str, Any], samples: Iterable[
     head_text = json.dumps(head, separators=(",", ":"), allow_nan=False)
     it = iter(samples)
     try:
-        with atomic_output(path) as fh:
+        with atomic_output(path, WRITE_BUFFER) as fh:
             fh.write((head_text[:-1] + ',"samples":[\n').encode("utf-8"))
             sep = ""
             for s in it:
@@ -432,7 +396,7 @@ def _write_archive(path: str | os.PathLike, head: dict[str, Any], version: int, 
               "ego_length_m": head["ego"]["length_m"], "ego_width_m": head["ego"]["width_m"]}
     names = list(_arrays()) + (["agent_lidar_pts", "agent_radar_pts"] if counted else [])
     text_fields = ("tokens", "scenes", "commands", "agent_category", "agent_instance")
-    with atomic_output(path) as fh:
+    with atomic_output(path, WRITE_BUFFER) as fh:
         zf = zipfile.ZipFile(fh, mode="w", compression=zipfile.ZIP_STORED, allowZip64=True)
         try:
             head_arr = np.array(json.dumps(header))
