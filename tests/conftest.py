@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -27,3 +30,15 @@ def data_path(*parts: str) -> Path:
     path = DATA.joinpath(*parts)
     assert path.exists(), f"{path} missing from the checkout"
     return path
+
+
+def load_script(path: Path, name: str | None = None, register: bool = False) -> ModuleType:
+    """The module of a script that is not in a package (``benchmarks/*.py``, ``reports/*.py``), executed
+    once per call; ``register``: put it in ``sys.modules`` first (a dataclass in it needs that)."""
+    name = name or path.stem
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    if register:
+        sys.modules.setdefault(name, module)
+    spec.loader.exec_module(module)
+    return module

@@ -3,18 +3,15 @@ tied to an entry that names it (benchmarks/goldens.py)."""
 
 from __future__ import annotations
 
-import importlib.util
 import re
-import sys
 from pathlib import Path
 
 import pytest
 
+from tests.conftest import load_script
+
 REPO = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("goldens", REPO / "benchmarks" / "goldens.py")
-goldens = importlib.util.module_from_spec(_spec)
-sys.modules.setdefault("goldens", goldens)  # its dataclass needs its module registered
-_spec.loader.exec_module(goldens)
+goldens = load_script(REPO / "benchmarks" / "goldens.py", register=True)  # its dataclass needs its module registered
 
 
 def test_every_golden_matches_the_changelog_manifest():

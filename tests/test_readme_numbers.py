@@ -2,17 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
 import re
 
-from tests.conftest import REPO
+from tests.conftest import REPO, load_script
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("stored_planners", REPO / "reports" / "stored_planners.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(REPO / "reports" / "stored_planners.py")
 
 
 def test_stored_planners_table_matches_the_stored_files(monkeypatch):

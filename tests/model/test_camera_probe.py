@@ -1,6 +1,5 @@
 """benchmarks/camera_probe.py: its conditions change only the frames, and shuffling moves whole clips."""
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -8,15 +7,14 @@ import pytest
 
 from vdrive_eval.model.data import history_index, random_model_data
 
+from tests.conftest import load_script
+
 SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "camera_probe.py"
 
 
 @pytest.fixture(scope="module")
 def probe():
-    spec = importlib.util.spec_from_file_location("camera_probe", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(SCRIPT)
 
 
 @pytest.mark.parametrize("n,seed", [(2, 0), (7, 1), (50, 3)])

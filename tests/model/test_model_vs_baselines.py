@@ -1,22 +1,20 @@
 """benchmarks/model_vs_baselines.py: seeds aggregate to mean and sample sd, and its variants keep the
 paper-input row free of ego status."""
 
-import importlib.util
 from pathlib import Path
 
 import pytest
 
 from vdrive_eval.model.config import load_config, validate_config
 
+from tests.conftest import load_script
+
 SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "model_vs_baselines.py"
 
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location("model_vs_baselines", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(SCRIPT)
 
 
 def _row(bench, method, seed, l2):
