@@ -3,7 +3,6 @@ line naming the file (and the array or field), exit 2, for the commands that rea
 
 from __future__ import annotations
 
-import io
 import json
 import shutil
 
@@ -13,6 +12,8 @@ from click.testing import CliRunner
 
 from vdrive_eval.cli import main
 from vdrive_eval.errors import InputError
+
+from tests.model.conftest import rewrite_npz
 
 VERSION = "v1.0-mini"
 
@@ -36,15 +37,6 @@ def _copy(root, tmp_path):
 
 def _scene_npz(root):
     return sorted((root / VERSION / "vdrive_camera").glob("*.npz"))[0]
-
-
-def _rewrite(path, edit):
-    with np.load(path, allow_pickle=False) as z:
-        arrays = {k: z[k] for k in z.files}
-    edit(arrays)
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    path.write_bytes(buf.getvalue())
 
 
 def _one_line(result):
@@ -72,7 +64,7 @@ def _commands(root, tmp_path):
 def test_a_bad_scene_array_is_one_line(world_root, tmp_path, command, damage, words):
     root = _copy(world_root, tmp_path)
     npz = _scene_npz(root)
-    _rewrite(npz, damage)
+    rewrite_npz(npz, damage)
     n = len(np.load(_scene_npz(world_root))["tokens"])
     words = words.replace("N - 1", f"{n - 1}")
     err = _one_line(CliRunner().invoke(main, _commands(root, tmp_path)[command]))
@@ -123,10 +115,10 @@ def reward_files(world_root, tmp_path_factory):
 
 
 @pytest.mark.parametrize("damage, words", [
-    (lambda p: _rewrite(p, lambda a: a.pop("done")), "has no array 'done'"),
-    (lambda p: _rewrite(p, lambda a: a.__setitem__("action", a["action"].astype(str))), "field 'action': has dtype"),
-    (lambda p: _rewrite(p, lambda a: a.__setitem__("trajectory", a["trajectory"][:, :3])), "field 'trajectory'"),
-    (lambda p: _rewrite(p, lambda a: a.__setitem__("source", np.full(len(a["source"]), "oracle"))),
+    (lambda p: rewrite_npz(p, lambda a: a.pop("done")), "has no array 'done'"),
+    (lambda p: rewrite_npz(p, lambda a: a.__setitem__("action", a["action"].astype(str))), "field 'action': has dtype"),
+    (lambda p: rewrite_npz(p, lambda a: a.__setitem__("trajectory", a["trajectory"][:, :3])), "field 'trajectory'"),
+    (lambda p: rewrite_npz(p, lambda a: a.__setitem__("source", np.full(len(a["source"]), "oracle"))),
      "field 'source': holds 'oracle'"),
     (lambda p: p.write_bytes(p.read_bytes()[:100]), "not a readable zip archive"),
     (lambda p: np.savez(p, reward=np.zeros(3)), "has no array"),

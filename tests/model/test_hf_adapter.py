@@ -14,13 +14,7 @@ from vdrive_eval.model.vla import VLA, TokenLayout, VLABatch  # noqa: E402
 
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    # tiny matrices: thread hand-offs on a shared 2-core machine cost far more than the arithmetic
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")  # tests/model/conftest.py
 
 
 BASE_VOCAB = 50

@@ -10,7 +10,6 @@
 
 from __future__ import annotations
 
-import io
 import shutil
 
 import numpy as np
@@ -20,6 +19,8 @@ torch = pytest.importorskip("torch")
 
 from vdrive_eval.model import pipeline  # noqa: E402
 from vdrive_eval.model.data import load_model_data, random_model_data  # noqa: E402
+
+from tests.model.conftest import rewrite_npz  # noqa: E402
 
 VERSION = "v1.0-mini"
 
@@ -81,15 +82,6 @@ def world_run(tmp_path_factory):
     return root, pipeline.load_run(out)
 
 
-def _rewrite(path, edit):
-    with np.load(path, allow_pickle=False) as z:
-        arrays = {k: z[k] for k in z.files}
-    edit(arrays)
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    path.write_bytes(buf.getvalue())
-
-
 def test_a_scene_start_does_not_see_its_own_future_as_the_previous_action(world_run, tmp_path):
     root, loaded = world_run
     base = pipeline.predict(loaded, load_model_data(str(root), "all"))
@@ -109,7 +101,7 @@ def test_a_scene_start_does_not_see_its_own_future_as_the_previous_action(world_
 
     scenes = sorted((copy / VERSION / "vdrive_camera").glob("*.npz"))
     for npz in scenes:
-        _rewrite(npz, junk_first_sample)
+        rewrite_npz(npz, junk_first_sample)
     data = load_model_data(str(copy), "all")
     after = pipeline.predict(loaded, data)
     first = [t for t, has in zip(data.tokens, data.has_prev) if not has]

@@ -25,12 +25,7 @@ from vdrive_eval.model.data import random_model_data  # noqa: E402
 from vdrive_eval.model.vla import VLA, CompactVLA, TokenScores, VLAOutput, is_vla  # noqa: E402
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")  # tests/model/conftest.py
 
 
 class FakeVLA(nn.Module):
