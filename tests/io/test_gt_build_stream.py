@@ -225,19 +225,26 @@ def test_the_first_bad_record_of_the_table_is_named_across_batches(root, small_c
         build_groundtruth(root, VERSION)
 
 
-def test_a_sample_in_two_scenes_is_refused_in_the_compact_form(root, tmp_path, small_chunks):
-    """The JSON writer writes what the tables say; the compact form refuses a token twice, as the whole
-    conversion does, even when the two copies land in different chunks."""
-    scenes = json.loads((root / VERSION / "scene.json").read_text())
-    _edit(root, "scene", lambda r: r[-1].__setitem__("first_sample_token", scenes[0]["first_sample_token"]))
-    gt = build_groundtruth(root, VERSION)
+def _json_written_npz_refused(root, tmp_path, gt) -> tuple[str, str]:
+    """The streamed JSON equals ``gt`` written whole; the streamed compact form is refused: (its
+    message, the message of the whole conversion of ``gt``)."""
     write_groundtruth_file(root, VERSION, tmp_path / "gt.json")
     assert (tmp_path / "gt.json").read_text() == groundtruth_text(gt)
     with pytest.raises(InputError) as whole:
         groundtruth_from_dict(gt, str(tmp_path / "gt.npz"))
     with pytest.raises(InputError) as streamed:
         write_groundtruth_file(root, VERSION, tmp_path / "gt.npz")
-    assert "duplicate token" in str(streamed.value) and str(streamed.value) == str(whole.value)
+    return str(streamed.value), str(whole.value)
+
+
+def test_a_sample_in_two_scenes_is_refused_in_the_compact_form(root, tmp_path, small_chunks):
+    """The JSON writer writes what the tables say; the compact form refuses a token twice, as the whole
+    conversion does, even when the two copies land in different chunks."""
+    scenes = json.loads((root / VERSION / "scene.json").read_text())
+    _edit(root, "scene", lambda r: r[-1].__setitem__("first_sample_token", scenes[0]["first_sample_token"]))
+    gt = build_groundtruth(root, VERSION)
+    streamed, whole = _json_written_npz_refused(root, tmp_path, gt)
+    assert "duplicate token" in streamed and streamed == whole
     assert not (tmp_path / "gt.npz").exists()
 
 
@@ -256,13 +263,8 @@ def test_point_counts_in_some_scenes_only(root, tmp_path, small_chunks):
     gt = build_groundtruth(root, VERSION)
     assert "num_lidar_pts" not in gt["samples"][0]["agents"][0]
     assert "num_lidar_pts" in gt["samples"][-1]["agents"][0]
-    write_groundtruth_file(root, VERSION, tmp_path / "gt.json")
-    assert (tmp_path / "gt.json").read_text() == groundtruth_text(gt)
-    with pytest.raises(InputError) as whole:
-        groundtruth_from_dict(gt, str(tmp_path / "gt.npz"))
-    with pytest.raises(InputError) as streamed:
-        write_groundtruth_file(root, VERSION, tmp_path / "gt.npz")
-    assert "point counts" in str(streamed.value) and str(streamed.value) == str(whole.value)
+    streamed, whole = _json_written_npz_refused(root, tmp_path, gt)
+    assert "point counts" in streamed and streamed == whole
 
 
 def test_a_missing_lidar_keyframe_is_named_before_anything_is_written(root, tmp_path):
