@@ -20,6 +20,17 @@ def one_thread():
     torch.set_num_threads(before)
 
 
+def small_camera_world(root, scenes: int, seed: int, version: str = "v1.0-mini", scene_length=(6, 8)):
+    """A synthetic dataroot of ``scenes`` scenes at ``root`` with its camera world rendered small
+    (48 x 96): what the model tests train and predict on. Returns ``root``."""
+    from vdrive_eval.synth.camera import render_camera  # noqa: PLC0415
+    from vdrive_eval.synth.dataset import write_dataset  # noqa: PLC0415
+
+    write_dataset(root, scenes, seed=seed, version=version, scene_length=scene_length)
+    render_camera(root, version, height=48, width=96)
+    return root
+
+
 def rewrite_npz(path, edit) -> None:
     """Load the ``.npz`` at ``path``, let ``edit`` change its dict of arrays, and write it back."""
     with np.load(path, allow_pickle=False) as z:

@@ -13,20 +13,14 @@ from click.testing import CliRunner
 from vdrive_eval.cli import main
 from vdrive_eval.errors import InputError
 
-from tests.model.conftest import rewrite_npz
+from tests.model.conftest import rewrite_npz, small_camera_world
 
 VERSION = "v1.0-mini"
 
 
 @pytest.fixture(scope="module")
 def world_root(tmp_path_factory):
-    from vdrive_eval.synth.camera import render_camera
-    from vdrive_eval.synth.dataset import write_dataset
-
-    root = tmp_path_factory.mktemp("badworld")
-    write_dataset(root, 2, seed=0, version=VERSION, scene_length=(6, 8))
-    render_camera(root, VERSION, height=48, width=96)
-    return root
+    return small_camera_world(tmp_path_factory.mktemp("badworld"), 2, seed=0, version=VERSION)
 
 
 def _copy(root, tmp_path):

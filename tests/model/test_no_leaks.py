@@ -20,7 +20,7 @@ torch = pytest.importorskip("torch")
 from vdrive_eval.model import pipeline  # noqa: E402
 from vdrive_eval.model.data import load_model_data, random_model_data  # noqa: E402
 
-from tests.model.conftest import rewrite_npz  # noqa: E402
+from tests.model.conftest import rewrite_npz, small_camera_world  # noqa: E402
 
 VERSION = "v1.0-mini"
 
@@ -69,13 +69,8 @@ def test_blank_images_change_the_predictions(tiny):
 
 @pytest.fixture(scope="module")
 def world_run(tmp_path_factory):
-    from vdrive_eval.synth.camera import render_camera
-    from vdrive_eval.synth.dataset import write_dataset
-
     torch.set_num_threads(1)
-    root = tmp_path_factory.mktemp("leakworld")
-    write_dataset(root, 3, seed=1, version=VERSION, scene_length=(8, 10))
-    render_camera(root, VERSION, height=48, width=96)
+    root = small_camera_world(tmp_path_factory.mktemp("leakworld"), 3, seed=1, version=VERSION, scene_length=(8, 10))
     out = root.parent / "run"
     pipeline.train(pipeline.load_config("tiny"), load_model_data(str(root), "train"), out, device="cpu",
                    progress=False)

@@ -10,17 +10,14 @@ from vdrive_eval.model.world_model import WorldModel
 from vdrive_eval.synth.camera import load_camera_world
 from vdrive_eval.synth.world_model import SyntheticWorldModel
 
+from tests.model.conftest import small_camera_world
+
 VERSION = "v1.0-mini"
 
 
 @pytest.fixture(scope="module")
 def world(tmp_path_factory):
-    from vdrive_eval.synth.camera import render_camera
-    from vdrive_eval.synth.dataset import write_dataset
-
-    root = tmp_path_factory.mktemp("wm")
-    write_dataset(root, 2, seed=3, version=VERSION, scene_length=(6, 8))
-    render_camera(root, VERSION, height=48, width=96)
+    root = small_camera_world(tmp_path_factory.mktemp("wm"), 2, seed=3, version=VERSION)
     return root, load_camera_world(root, VERSION, images=True)
 
 
