@@ -20,6 +20,8 @@ from vdrive_eval.io.files import read_json
 from vdrive_eval.io.groundtruth import groundtruth_from_dict
 from vdrive_eval.io.gt_load import load_groundtruth
 
+from tests.io.conftest import same_values
+
 CATS = ["vehicle.car", "vehicle.truck", "human.pedestrian.adult", "vehicle.bicycle", "movable_object.barrier"]
 
 
@@ -58,7 +60,7 @@ def make_gt(n: int, agents: int, seed: int = 0, frame: str = "ego", counts: bool
 def assert_same(fast, strict) -> None:
     """Equal arrays (dtype, shape, NaN where NaN) and equal records without their agents."""
     records = tuple({k: v for k, v in s.items() if k != "agents"} for s in strict.samples)
-    assert gt_stream._same(replace(fast, samples=records), replace(strict, samples=records))
+    assert same_values(replace(fast, samples=records), replace(strict, samples=records))
     assert tuple(fast.samples) == records
 
 
@@ -241,7 +243,7 @@ def test_cache_second_run_reads_the_compact_copy(tmp_path, cache, monkeypatch):
     monkeypatch.setattr(gt_stream, "load_json", no_json)
     second = load_groundtruth(path)
     assert second.source == str(path)
-    assert gt_stream._same(first, second)
+    assert same_values(first, second)
     assert path.read_bytes() == before  # the input is never modified
 
 
@@ -403,7 +405,7 @@ def test_npz_records_as_utf8_bytes_and_the_older_string_form(tmp_path):
         arrays = {k: z[k] for k in z.files}
     assert arrays["records"].dtype == np.uint8 and arrays["records"].ndim == 1
     loaded = load_groundtruth(new)
-    assert gt_stream._same(replace(loaded, source=gt.source), gt)
+    assert same_values(replace(loaded, source=gt.source), gt)
     cats = loaded.agent_category.tolist()
     assert len({id(c) for c in cats}) == len(set(cats))  # one object per category name
     # an archive written before (records as a numpy string) still loads, to the same ground truth
@@ -411,7 +413,7 @@ def test_npz_records_as_utf8_bytes_and_the_older_string_form(tmp_path):
     buf = _io.BytesIO()
     np.savez(buf, **old)
     (tmp_path / "old.npz").write_bytes(buf.getvalue())
-    assert gt_stream._same(replace(load_groundtruth(tmp_path / "old.npz"), source=gt.source), gt)
+    assert same_values(replace(load_groundtruth(tmp_path / "old.npz"), source=gt.source), gt)
     # records that are not UTF-8: one line naming the file and the field
     bad = dict(arrays, records=np.concatenate([arrays["records"], np.array([0xFF], dtype=np.uint8)]))
     buf = _io.BytesIO()
@@ -437,7 +439,7 @@ _VALUES = st.recursive(
 @given(_VALUES, _VALUES)
 @settings(max_examples=300, deadline=None)
 def test_fingerprint_agrees_with_the_deep_equality(a, b):
-    assert (gt_stream.fingerprint(a) == gt_stream.fingerprint(b)) == gt_stream._same(a, b)
+    assert (gt_stream.fingerprint(a) == gt_stream.fingerprint(b)) == same_values(a, b)
     assert gt_stream.fingerprint(a) == gt_stream.fingerprint(deepcopy(a))
 
 
@@ -460,7 +462,7 @@ def test_cache_copy_checked_by_digest_and_refused_copy_reread(tmp_path, cache, m
     path.write_text(json.dumps(make_gt(25, 4, seed=6, counts=True)))
     strict = groundtruth_from_dict(read_json(path), str(path))
     first = load_groundtruth(path)  # the copy read back is what the first run returns
-    assert first.source == str(path) and gt_stream._same(first, strict)
+    assert first.source == str(path) and same_values(first, strict)
     # a compact form that loses something: refused by the digest, marked, the JSON read again
     for c in cache.glob("gt-*"):
         c.unlink()
@@ -473,5 +475,5 @@ def test_cache_copy_checked_by_digest_and_refused_copy_reread(tmp_path, cache, m
 
     monkeypatch.setattr(groundtruth, "load_groundtruth_npz", lossy)
     again = load_groundtruth(path)
-    assert gt_stream._same(again, strict)  # from the JSON, not the lossy copy
+    assert same_values(again, strict)  # from the JSON, not the lossy copy
     assert list(cache.glob("gt-*.mismatch")) and not list(cache.glob("gt-*.npz"))

@@ -21,6 +21,8 @@ from vdrive_eval.io.groundtruth import (MapText, groundtruth_from_dict, load_gro
 from vdrive_eval.io.gt_load import load_groundtruth
 from vdrive_eval.io.nuscenes import groundtruth_text
 
+from tests.io.conftest import same_values
+
 SQUARE = [[-10.0, -10.0], [10.0, -10.0], [10.0, 10.0], [-10.0, 10.0]]
 HOLE = [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0]]
 
@@ -91,7 +93,7 @@ def _check(gt, raw: dict) -> None:
     for i, s in enumerate(raw["samples"]):
         m = s.get("map")
         want_map = None if m is None else groundtruth.parse_sample_map(m, "f", "r")
-        assert gt_stream._same(gt.maps[i], want_map)
+        assert same_values(gt.maps[i], want_map)
 
 
 def test_every_reader_keeps_the_map_once(tmp_path, monkeypatch):
@@ -109,13 +111,13 @@ def test_every_reader_keeps_the_map_once(tmp_path, monkeypatch):
         fast = gt_stream.load_json(p)
         assert fast is not None, layout
         _check(fast, raw)
-        assert gt_stream._same(replace(fast, source="s"), replace(strict, source="s"))
+        assert same_values(replace(fast, source="s"), replace(strict, source="s"))
 
     packed = tmp_path / "gt.npz"
     save_groundtruth_npz(strict, packed)
     back = load_groundtruth_npz(packed)
     _check(back, raw)
-    assert gt_stream._same(replace(back, source="s", agent_category=strict.agent_category),
+    assert same_values(replace(back, source="s", agent_category=strict.agent_category),
                            replace(strict, source="s"))
 
 
@@ -158,7 +160,7 @@ def test_a_groundtruths_own_records_convert_again():
     again = groundtruth_from_dict({**{k: v for k, v in raw.items() if k != "samples"},
                                    "samples": [dict(s) for s in gt.samples]}, "gt.json")
     assert again.samples == gt.samples
-    assert gt_stream._same(again.maps, gt.maps)
+    assert same_values(again.maps, gt.maps)
 
 
 def test_a_bad_map_is_named_in_every_form(tmp_path, monkeypatch):
@@ -221,7 +223,7 @@ def test_records_with_whitespace_read_as_without(tmp_path):
     spaced = tmp_path / "spaced.npz"
     np.savez(spaced, **members)
     a, b = load_groundtruth_npz(p), load_groundtruth_npz(spaced)
-    assert a.samples == b.samples and gt_stream._same(a.maps, b.maps)
+    assert a.samples == b.samples and same_values(a.maps, b.maps)
 
 
 def test_the_cache_keeps_a_copy_with_maps(tmp_path, monkeypatch):
@@ -235,7 +237,7 @@ def test_the_cache_keeps_a_copy_with_maps(tmp_path, monkeypatch):
     second = load_groundtruth(p)  # from the copy
     _check(first, raw)
     _check(second, raw)
-    assert gt_stream._same(replace(second, agent_category=first.agent_category), first)
+    assert same_values(replace(second, agent_category=first.agent_category), first)
 
 
 def test_check_magnitude_in_blocks_names_the_first_entry(monkeypatch):

@@ -386,33 +386,14 @@ def _code_tag() -> str:
     return h.hexdigest()[:12]
 
 
-def _same(a: Any, b: Any) -> bool:
-    """Deep equality of ground-truth values: arrays by dtype, shape and value (NaN equal to NaN)."""
-    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-        if not (isinstance(a, np.ndarray) and isinstance(b, np.ndarray)) or a.shape != b.shape:
-            return False
-        if a.dtype != b.dtype:
-            return False
-        if a.dtype.kind in "fc":
-            return bool(np.array_equal(a, b, equal_nan=True))
-        return bool(np.array_equal(a, b))
-    if dataclasses.is_dataclass(a) and not isinstance(a, type):
-        return type(a) is type(b) and all(_same(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(a))
-    if isinstance(a, (list, tuple)):
-        return isinstance(b, (list, tuple)) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
-    if isinstance(a, dict):
-        return isinstance(b, dict) and a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
-    if isinstance(a, float) and isinstance(b, float) and a != a and b != b:
-        return True
-    return type(a) is type(b) and a == b
-
-
 _FP_BLOCK = 1 << 20  # array entries hashed at a time (no whole-array temporaries)
 
 
 def _fp_update(h, v: Any) -> None:
-    """Feed ``v`` into hash ``h`` so that two values get the same digest exactly when :func:`_same`
-    holds for them (NaN as one NaN, -0.0 as 0.0, dict keys in sorted order), up to hash collisions."""
+    """Feed ``v`` into hash ``h`` so that two values get the same digest exactly when they are deeply
+    equal: arrays by dtype, shape and value (NaN equal to NaN, -0.0 to 0.0), dataclasses, lists and
+    dicts (in any key order) member by member, other values by type and value; up to hash collisions.
+    (``tests/io/conftest.py`` ``same_values`` is that equality, written out; a property test compares.)"""
     if isinstance(v, np.ndarray):
         h.update(f"A{v.dtype.str}{v.shape}".encode())
         flat = v.reshape(-1)
@@ -454,8 +435,8 @@ def _fp_update(h, v: Any) -> None:
 
 
 def fingerprint(gt: Any) -> str:
-    """A digest of a ground truth's every value: equal for two ground truths exactly when :func:`_same`
-    holds (so the cache check can let one copy go before reading the other)."""
+    """A digest of a ground truth's every value: equal for two ground truths exactly when they are
+    deeply equal (:func:`_fp_update`), so the cache check can let one copy go before reading the other."""
     h = hashlib.blake2b(digest_size=32)
     _fp_update(h, gt)
     return h.hexdigest()
