@@ -77,12 +77,16 @@ def test_synth_camera_calls_render_camera(tmp_path, monkeypatch):
 
     calls = []
     fake = types.ModuleType("vdrive_eval.synth.camera")
-    fake.render_camera = lambda dataroot, version: calls.append((str(dataroot), version))
+    fake.render_camera = lambda dataroot, version, sweep_s: calls.append((str(dataroot), version, sweep_s))
     monkeypatch.setitem(sys.modules, "vdrive_eval.synth.camera", fake)
     result = CliRunner().invoke(main, ["synth", "--out", str(tmp_path), "--scenes", "1", "--version", "v1.0-x",
                                        "--camera"])
     assert result.exit_code == 0, result.output
-    assert calls == [(str(tmp_path), "v1.0-x")]
+    assert calls == [(str(tmp_path), "v1.0-x", 1 / 12)]  # the camera sweep of nuScenes' 12 Hz by default
+    result = CliRunner().invoke(main, ["synth", "--out", str(tmp_path), "--scenes", "1", "--version", "v1.0-x",
+                                       "--camera", "--camera-sweep-s", "0"])
+    assert result.exit_code == 0, result.output
+    assert calls[1:] == [(str(tmp_path), "v1.0-x", 0.0)]
 
 
 def test_synth_rejects_bad_arguments(tmp_path):

@@ -59,7 +59,9 @@ def test_devkit_loads_camera_records_and_projects_boxes_onto_object_pixels(world
 
     nusc = NuScenes(VERSION, str(root), verbose=False)
     cam_sd = [sd for sd in nusc.sample_data if sd["channel"] == CHANNEL]
-    assert len(cam_sd) == len(nusc.sample)
+    # one keyframe and one camera sweep (1/12 s before it, the default) per sample
+    assert sum(sd["is_key_frame"] for sd in cam_sd) == len(nusc.sample) == len(cam_sd) // 2
+    assert len(cam_sd) == 2 * len(nusc.sample)
     hits = total = 0
     for sample in nusc.sample[::3]:
         sd_token = sample["data"][CHANNEL]
