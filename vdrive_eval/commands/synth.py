@@ -23,7 +23,11 @@ from vdrive_eval.io.splits import DEFAULT_VERSION
               show_default=True, help="MIN MAX keyframes per scene (3 scenes in 4 get MAX-2..MAX).")
 @click.option("--camera", is_flag=True,
               help="Afterwards render the front camera (vdrive_eval.synth.camera.render_camera).")
-def synth(out, n_scenes, seed, version, val_fraction, scene_length, camera):
+@click.option("--camera-sweep-s", type=click.FloatRange(0.0, 0.5, max_open=True), default=1 / 12,
+              show_default="1/12, nuScenes' 12 Hz",
+              help="With --camera: also render the CAM_FRONT sweep this many seconds before each keyframe "
+                   "(a non-keyframe sample_data; 0: none).")
+def synth(out, n_scenes, seed, version, val_fraction, scene_length, camera, camera_sweep_s):
     """Write a synthetic world as nuScenes tables that nuscenes-devkit loads.
 
     Scenes drive straight, along curves, turn left/right at intersections, stop behind a braking
@@ -57,5 +61,5 @@ def synth(out, n_scenes, seed, version, val_fraction, scene_length, camera):
                 raise
             raise input_error("--camera needs vdrive_eval.synth.camera (issue 6), which is not installed yet; "
                               "the tables were written without camera images", field="camera") from None
-        render_camera(out, version)
+        render_camera(out, version, sweep_s=camera_sweep_s)
         click.echo(f"rendered the camera for {info.folder}")

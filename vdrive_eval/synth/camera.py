@@ -13,13 +13,18 @@ Files written (``DIR`` = dataroot, ``V`` = version)::
                                                                       sensor (camera_intrinsic, camera->ego
                                                                       translation/rotation), one keyframe
                                                                       sample_data per sample (prev/next chained)
+    DIR/sweeps/CAM_FRONT/<scene name>__CAM_FRONT__<timestamp>.png    the camera sweep: the frame SWEEP_S
+                                                                      (1/12 s, nuScenes' 12 Hz) before each
+                                                                      keyframe, a non-keyframe sample_data
+                                                                      (prev/next chained with the keyframes)
+                                                                      with its own ego_pose record
     DIR/V/vdrive_camera.json                                          index (format below)
     DIR/V/vdrive_camera/<scene name>.npz                              per-scene arrays (below)
 
-``vdrive_camera.json``: ``{"format": "vdrive-eval/camera-world", "version": 1, "width", "height",
+``vdrive_camera.json``: ``{"format": "vdrive-eval/camera-world", "version": 2, "width", "height",
 "calibrated_sensor": {translation, rotation [w,x,y,z], camera_intrinsic}, "seg_channels":
 ["drivable", "lane_border"], "horizon_steps": T (6), "step_s": 0.5, "commands": ["left", "right",
-"straight"], "risky": {"kinds": [...], "default_view_step": T, "view_distance_m": 10, ...parameters}, "scenes": [{"token", "name",
+"straight"], "sweep_s": seconds of the sweep before its keyframe (0: none, as in version 1), "risky": {"kinds": [...], "default_view_step": T, "view_distance_m": 10, ...parameters}, "scenes": [{"token", "name",
 "split", "file", "n_samples"}]}``.
 
 Per-scene npz (N samples of the scene in order, T = 6 steps of 0.5 s, A agents, ego frame = the
@@ -54,6 +59,10 @@ risky_view_step     [N] int64                the step (1..T) of ``risky_xy`` at 
 risky_rgb           [N, H, W, 3] uint8       risky frame (ego on ``risky_xy`` at ``risky_view_step``)
 risky_seg           [N, 2, H, W] bool        its segmentation
 risky_objects       [N, H, W] bool           its agent pixels
+sweep_files         [N] str                  the camera sweep's PNG (``sweep_s`` > 0 only, as the next 3)
+sweep_pose          [N, 3] float64           its global pose (:func:`sweep_pose`)
+risky_sweep_rgb     [N, H, W, 3] uint8       the risky frame's sweep: ``sweep_s`` earlier on ``risky_xy``
+risky_sweep_pose    [N, 3] float64           its global pose (:func:`risky_sweep_pose`)
 =================== ======================== ===================================================
 
 Conventions:
@@ -102,13 +111,15 @@ import numpy as np
 
 from vdrive_eval.errors import input_error
 from vdrive_eval.geometry.camera import PinholeCamera
-from vdrive_eval.geometry.quaternion import quaternion_yaw
+from vdrive_eval.geometry.quaternion import quaternion_yaw, yaw_quaternion
 from vdrive_eval.io.files import read_json, write_bytes_atomic, write_json_atomic, write_text_atomic
 from vdrive_eval.synth.render import SEG_CHANNELS, AgentBox, FrameRenderer, SceneGeometry, ego_to_global
 from vdrive_eval.types import COMMANDS
 
 CAMERA_FORMAT = "vdrive-eval/camera-world"
-CAMERA_VERSION = 1
+CAMERA_VERSION = 2
+#: versions :func:`load_camera_index` reads (1: written before camera sweeps; it has none)
+CAMERA_VERSIONS = (1, 2)
 INDEX_NAME = "vdrive_camera.json"
 SCENE_FOLDER = "vdrive_camera"
 CHANNEL = "CAM_FRONT"
@@ -118,6 +129,9 @@ SUBSTEPS = 10
 RISKY_KINDS = ("offroad_drift", "toward_agent", "late_brake")
 #: agents kept per sample in ``agents_xy`` (nearest first, those annotated at the sample).
 AGENTS_PER_SAMPLE = 32
+#: the camera sweep: nuScenes cameras run at 12 Hz, so the frame before a keyframe is 1/12 s older.
+SWEEP_S = 1.0 / 12.0
+SWEEP_FOLDER = "sweeps"
 
 #: every array of a scene's npz (module docstring): dtype kinds and shape (N samples, H x W image,
 #: T steps, T1 = T + 1, A agents), checked by :func:`load_camera_scene`
@@ -131,9 +145,14 @@ SCENE_ARRAYS: dict[str, tuple[str, tuple]] = {
     "risky_pose": ("f", ("N", 3)), "risky_view_step": ("iu", ("N",)), "risky_rgb": ("u", ("N", "H", "W", 3)),
     "risky_seg": ("b", ("N", 2, "H", "W")), "risky_objects": ("b", ("N", "H", "W")),
 }
+#: the arrays of a world rendered with camera sweeps (index ``sweep_s`` > 0)
+SWEEP_ARRAYS: dict[str, tuple[str, tuple]] = {
+    "sweep_files": ("U", ("N",)), "sweep_pose": ("f", ("N", 3)), "risky_sweep_rgb": ("u", ("N", "H", "W", 3)),
+    "risky_sweep_pose": ("f", ("N", 3)),
+}
 #: arrays that must be finite (agents_xy is NaN where an agent is not annotated)
 SCENE_FINITE = ("ego_pose", "speed_mps", "u", "u_mean", "command_onehot", "future_xy", "future_yaw", "future_u",
-                "risky_xy", "risky_yaw", "risky_u", "risky_pose")
+                "risky_xy", "risky_yaw", "risky_u", "risky_pose", "sweep_pose", "risky_sweep_pose")
 #: ``toward_agent`` frames are seen from the first step this close to the agent (m), so it fills the view.
 RISKY_VIEW_DISTANCE_M = 10.0
 #: ... and still this far ahead of the ego's rear axle (m), so that it is in front of the camera.
@@ -266,6 +285,66 @@ def _risky(kind: str, k: int, speed: float, future_u: np.ndarray, agents_local: 
     raise ValueError(kind)
 
 
+
+# ----------------------------------------------------------------------------------------------
+# camera sweeps
+
+
+def sweep_pose(poses: np.ndarray, speed: np.ndarray, k: int, sweep_s: float, step_s: float = STEP_S) -> np.ndarray:
+    """Global ego pose (x, y, yaw) ``sweep_s`` seconds before keyframe ``k`` of a scene.
+
+    Between keyframes k-1 and k: the cubic Hermite curve through both rear-axle positions with
+    tangents ``speed * heading * step_s`` (so it leaves k-1 and reaches k at the bicycle model's
+    speeds), its heading from the curve's derivative (the keyframes' headings interpolated where
+    the ego stands still). Before a scene's first keyframe: moved back along its heading at its
+    speed (the camera ran before the scene's first keyframe, as nuScenes' do).
+    """
+    x1 = np.asarray(poses[k], dtype=np.float64)
+    t1 = float(speed[k]) * np.array([math.cos(x1[2]), math.sin(x1[2])])
+    if k == 0:
+        return np.array([*(x1[:2] - t1 * sweep_s), x1[2]])
+    x0 = np.asarray(poses[k - 1], dtype=np.float64)
+    t0 = float(speed[k - 1]) * np.array([math.cos(x0[2]), math.sin(x0[2])])
+    u = 1.0 - sweep_s / step_s
+    basis = np.array([2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2])
+    slope = np.array([6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, 3 * u**2 - 2 * u])
+    ctrl = np.stack([x0[:2], t0 * step_s, x1[:2], t1 * step_s])
+    xy, vel = basis @ ctrl, slope @ ctrl
+    if math.hypot(vel[0], vel[1]) > 1e-6:
+        yaw = math.atan2(vel[1], vel[0])
+    else:
+        yaw = x0[2] + u * math.remainder(x1[2] - x0[2], 2 * math.pi)
+    return np.array([xy[0], xy[1], yaw])
+
+
+def risky_sweep_pose(rxy: np.ndarray, ryaw: np.ndarray, view: int, pose: np.ndarray, sweep_s: float,
+                     step_s: float = STEP_S) -> np.ndarray:
+    """Global pose ``sweep_s`` before the risky frame's view step ``view`` (1..T) of ``rxy`` / ``ryaw``
+    (ego frame of the sample at global ``pose``): interpolated linearly between steps view-1 (the
+    sample's own pose for view 1) and view."""
+    a_xy = np.zeros(2) if view == 1 else rxy[view - 2]
+    a_yaw = 0.0 if view == 1 else float(ryaw[view - 2])
+    u = 1.0 - sweep_s / step_s
+    xy = a_xy + u * (rxy[view - 1] - a_xy)
+    yaw = a_yaw + u * math.remainder(float(ryaw[view - 1]) - a_yaw, 2 * math.pi)
+    return np.array([*ego_to_global(xy, pose), pose[2] + yaw])
+
+
+def sweep_boxes(before: list[tuple[str, AgentBox]], now: list[tuple[str, AgentBox]], frac: float) -> list[AgentBox]:
+    """The agents ``frac`` of the way from keyframe ``before`` to keyframe ``now`` (lists of
+    (instance, box)): centre and heading interpolated for agents annotated at both, else as now."""
+    prev = dict(before)
+    out = []
+    for inst, box in now:
+        b0 = prev.get(inst)
+        if b0 is None:
+            out.append(box)
+            continue
+        yaw = b0.yaw + frac * math.remainder(box.yaw - b0.yaw, 2 * math.pi)
+        out.append(AgentBox(b0.center + frac * (box.center - b0.center), box.wlh, yaw, box.category))
+    return out
+
+
 # ----------------------------------------------------------------------------------------------
 # reading the dataset
 
@@ -317,11 +396,15 @@ class _Dataset:
 
 def render_camera(dataroot: str | os.PathLike, version: str, height: int = 96, width: int = 192,
                   camera: PinholeCamera | None = None,
-                  progress: Callable[[int], None] | None = None) -> CameraWorldInfo:
+                  progress: Callable[[int], None] | None = None, sweep_s: float = SWEEP_S) -> CameraWorldInfo:
     """Render the camera world of ``dataroot/version`` (module docstring); returns what was written.
 
     progress: called with the number of samples rendered since the last call (for a progress bar).
+    sweep_s: the camera sweep's offset before each keyframe (s; 0 renders no sweeps).
     """
+    if isinstance(sweep_s, bool) or not isinstance(sweep_s, (int, float)) or not 0 <= sweep_s < STEP_S:
+        raise input_error(f"sweep_s must be a number in [0, {STEP_S}) seconds, got {sweep_s!r}", field="sweep_s")
+    sweep_s = float(sweep_s)
     from vdrive_eval.synth.sidecar import load_world
 
     start = time.perf_counter()
@@ -343,6 +426,7 @@ def render_camera(dataroot: str | os.PathLike, version: str, height: int = 96, w
     sensor_token = _token("sensor", CHANNEL)
     calib_token = _token("calibrated_sensor", CHANNEL, version)
     new_sample_data: list[dict[str, Any]] = []
+    new_ego_poses: list[dict[str, Any]] = []  # the camera sweeps' (keyframes share the LIDAR_TOP's)
     scenes_index = []
     kinds_count = {k: 0 for k in RISKY_KINDS}
     n_total = 0
@@ -371,6 +455,8 @@ def render_camera(dataroot: str | os.PathLike, version: str, height: int = 96, w
                                    "future_valid", "future_u", "agents_xy", "risky_kind", "risky_xy",
                                    "risky_yaw", "risky_u", "risky_pose", "risky_view_step", "risky_rgb", "risky_seg",
                                    "risky_objects")}
+        if sweep_s:
+            out.update({key: [] for key in SWEEP_ARRAYS})
         files = []
         for k, tok in enumerate(tokens):
             pose = poses[k]
@@ -406,6 +492,30 @@ def render_camera(dataroot: str | os.PathLike, version: str, height: int = 96, w
             view_pose = np.array([*ego_to_global(rxy[view - 1], pose), pose[2] + ryaw[view - 1]])
             view_tok = tokens[min(k + view, n - 1)]
             rframe = renderer.render(geom, view_pose, [b for _, b in data.boxes.get(view_tok, [])])
+            if sweep_s:
+                # the camera sweep sweep_s before the keyframe, and the risky frame's, on their paths
+                spose = sweep_pose(poses, speed, k, sweep_s)
+                before = data.boxes.get(tokens[k - 1], []) if k > 0 else []
+                sframe = renderer.render(geom, spose, sweep_boxes(before, data.boxes.get(tok, []),
+                                                                  1.0 - sweep_s / STEP_S))
+                sweep_ts = data.timestamp[tok] - int(round(sweep_s * 1e6))
+                sname = f"{SWEEP_FOLDER}/{CHANNEL}/{scene['name']}__{CHANNEL}__{sweep_ts}.png"
+                files.append((root / sname, sframe.rgb))
+                rspose = risky_sweep_pose(rxy, ryaw, view, pose, sweep_s)
+                rsframe = renderer.render(geom, rspose, [b for _, b in data.boxes.get(view_tok, [])])
+                for key, value in (("sweep_files", sname), ("sweep_pose", spose),
+                                   ("risky_sweep_rgb", rsframe.rgb), ("risky_sweep_pose", rspose)):
+                    out[key].append(value)
+                sweep_tok = _token("sample_data", CHANNEL, "sweep", tok)
+                new_sample_data.append({
+                    "token": sweep_tok, "sample_token": tok, "ego_pose_token": sweep_tok,
+                    "calibrated_sensor_token": calib_token, "timestamp": sweep_ts, "fileformat": "png",
+                    "is_key_frame": False, "height": cam.height, "width": cam.width, "filename": sname,
+                    "prev": _token("sample_data", CHANNEL, tokens[k - 1]) if k > 0 else "",
+                    "next": _token("sample_data", CHANNEL, tok)})
+                new_ego_poses.append({"token": sweep_tok, "timestamp": sweep_ts,
+                                      "rotation": yaw_quaternion(float(spose[2])),
+                                      "translation": [float(spose[0]), float(spose[1]), 0.0]})
 
             for key, value in (("image_files", fname), ("seg", frame.seg), ("objects", frame.objects),
                                ("command", command_of[tok]), ("future_xy", fxy),
@@ -421,8 +531,10 @@ def render_camera(dataroot: str | os.PathLike, version: str, height: int = 96, w
                 "ego_pose_token": _lidar_ego_pose_token(data, tok), "calibrated_sensor_token": calib_token,
                 "timestamp": data.timestamp[tok], "fileformat": "png", "is_key_frame": True,
                 "height": cam.height, "width": cam.width, "filename": fname,
-                "prev": _token("sample_data", CHANNEL, tokens[k - 1]) if k > 0 else "",
-                "next": _token("sample_data", CHANNEL, tokens[k + 1]) if k + 1 < n else ""})
+                "prev": (_token("sample_data", CHANNEL, "sweep", tok) if sweep_s
+                         else _token("sample_data", CHANNEL, tokens[k - 1]) if k > 0 else ""),
+                "next": ("" if k + 1 == n else _token("sample_data", CHANNEL, "sweep", tokens[k + 1]) if sweep_s
+                         else _token("sample_data", CHANNEL, tokens[k + 1]))})
             if progress is not None:
                 progress(1)
 
@@ -436,6 +548,8 @@ def render_camera(dataroot: str | os.PathLike, version: str, height: int = 96, w
             "command_onehot": np.eye(3, dtype=np.float32)[cmd],
             "risky_kind": np.array(out.pop("risky_kind")),
         }
+        if sweep_s:
+            arrays["sweep_files"] = np.array(out.pop("sweep_files"))
         arrays.update({key: np.stack(v) for key, v in out.items()})
         buf = io.BytesIO()
         np.savez_compressed(buf, **arrays)
@@ -445,10 +559,10 @@ def render_camera(dataroot: str | os.PathLike, version: str, height: int = 96, w
                              "n_samples": n})
         n_total += n
 
-    _write_tables(folder, data, cam, sensor_token, calib_token, new_sample_data)
+    _write_tables(folder, data, cam, sensor_token, calib_token, new_sample_data, new_ego_poses)
     index = {"format": CAMERA_FORMAT, "version": CAMERA_VERSION, "width": cam.width, "height": cam.height,
              "channel": CHANNEL, "calibrated_sensor": cam.to_calibrated_sensor(),
-             "seg_channels": list(SEG_CHANNELS), "horizon_steps": T, "step_s": STEP_S,
+             "seg_channels": list(SEG_CHANNELS), "horizon_steps": T, "step_s": STEP_S, "sweep_s": sweep_s,
              "commands": list(COMMANDS),
              "risky": {"kinds": list(RISKY_KINDS), "default_view_step": T, "view_distance_m": RISKY_VIEW_DISTANCE_M,
                        "view_min_ahead_m": RISKY_VIEW_MIN_AHEAD_M,
@@ -496,8 +610,9 @@ def _lidar_ego_pose_token(data: _Dataset, sample_token: str) -> str:
 
 
 def _write_tables(folder: Path, data: _Dataset, cam: PinholeCamera, sensor_token: str, calib_token: str,
-                  sample_data: list[dict[str, Any]]) -> None:
-    """Add (or replace, on a re-run) the CAM_FRONT sensor, calibrated_sensor and sample_data records."""
+                  sample_data: list[dict[str, Any]], ego_poses: list[dict[str, Any]]) -> None:
+    """Add (or replace, on a re-run) the CAM_FRONT sensor, calibrated_sensor and sample_data records,
+    and the ego poses of its sweeps."""
     import json
 
     t = data.tables
@@ -507,9 +622,14 @@ def _write_tables(folder: Path, data: _Dataset, cam: PinholeCamera, sensor_token
     old_calib = {c["token"] for c in t["calibrated_sensor"] if c["sensor_token"] in cam_sensor_tokens}
     calibs = [c for c in t["calibrated_sensor"] if c["token"] not in old_calib]
     calibs.append({"token": calib_token, "sensor_token": sensor_token, **cam.to_calibrated_sensor()})
+    old_cam = [sd for sd in t["sample_data"] if sd["calibrated_sensor_token"] in old_calib | {calib_token}]
     sds = [sd for sd in t["sample_data"] if sd["calibrated_sensor_token"] not in old_calib | {calib_token}]
     sds.extend(sample_data)
-    for name, records in (("sensor", sensors), ("calibrated_sensor", calibs), ("sample_data", sds)):
+    # an earlier run's sweep poses go (its keyframes' poses are the LIDAR_TOP's, which stay)
+    old_sweep_poses = {sd["ego_pose_token"] for sd in old_cam if not sd.get("is_key_frame")}
+    poses = [p for p in t["ego_pose"] if p["token"] not in old_sweep_poses] + ego_poses
+    for name, records in (("sensor", sensors), ("calibrated_sensor", calibs), ("sample_data", sds),
+                          ("ego_pose", poses)):
         write_text_atomic(folder / f"{name}.json", json.dumps(records, separators=(",", ":")))
 
 
@@ -525,9 +645,9 @@ def load_camera_index(dataroot: str | os.PathLike, version: str) -> dict[str, An
     doc = read_json(path)
     if not isinstance(doc, dict) or doc.get("format") != CAMERA_FORMAT:
         raise input_error(f"expected format {CAMERA_FORMAT!r}", path, field="format")
-    if doc.get("version") != CAMERA_VERSION:
-        raise input_error(f"unsupported version {doc.get('version')!r}, expected {CAMERA_VERSION}", path,
-                          field="version")
+    if doc.get("version") not in CAMERA_VERSIONS:
+        raise input_error(f"unsupported version {doc.get('version')!r}, expected one of "
+                          f"{', '.join(map(str, CAMERA_VERSIONS))}", path, field="version")
     for key in ("width", "height", "horizon_steps"):
         v = doc.get(key)
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -535,6 +655,9 @@ def load_camera_index(dataroot: str | os.PathLike, version: str) -> dict[str, An
     step = doc.get("step_s", STEP_S)
     if isinstance(step, bool) or not isinstance(step, (int, float)) or not step > 0:
         raise input_error(f"expected a number > 0, got {step!r}", path, field="step_s")
+    sweep = doc.setdefault("sweep_s", 0.0)
+    if isinstance(sweep, bool) or not isinstance(sweep, (int, float)) or not 0 <= sweep < step:
+        raise input_error(f"expected a number of seconds in [0, step_s), got {sweep!r}", path, field="sweep_s")
     cal = doc.get("calibrated_sensor")
     if not isinstance(cal, dict) or not all(k in cal for k in ("translation", "rotation", "camera_intrinsic")):
         raise input_error("expected an object with translation, rotation and camera_intrinsic", path,
@@ -565,9 +688,10 @@ def load_camera_scene(dataroot: str | os.PathLike, version: str, scene_name: str
 
     path = Path(dataroot) / version / SCENE_FOLDER / f"{scene_name}.npz"
     index = index if index is not None else load_camera_index(dataroot, version)
-    z = read_npz(path, tuple(SCENE_ARRAYS), what="a camera-world scene file")
+    spec = SCENE_ARRAYS | (SWEEP_ARRAYS if index.get("sweep_s") else {})
+    z = read_npz(path, tuple(spec), what="a camera-world scene file")
     t = int(index["horizon_steps"])
-    check_arrays(z, SCENE_ARRAYS, path, {"H": int(index["height"]), "W": int(index["width"]), "T": t, "T1": t + 1},
+    check_arrays(z, spec, path, {"H": int(index["height"]), "W": int(index["width"]), "T": t, "T1": t + 1},
                  finite=SCENE_FINITE)
     return z
 
