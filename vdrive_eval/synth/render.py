@@ -21,6 +21,12 @@ Method (exact with respect to the world geometry, which the tests check):
   segmentation: drivable area and borders are the road surface, also under a vehicle.
 * Colours: sky above the horizon, grass, grey road, white (solid/dashed) or yellow (double_solid)
   borders, agents by category, blended toward a haze colour with distance.
+* Ground texture (``texture=True``, the default): the ground's colour is modulated by a fixed
+  pattern in *global* coordinates (:func:`ground_texture`: value noise of 0.5 m and 2 m cells, worn
+  asphalt and patchy grass), so that it stays put as the camera moves and the motion between two
+  frames shows the ego's speed even where the lane lines are solid. Its amplitude fades where a
+  pixel's ground footprint outgrows the pattern's cells (no shimmer far away). The segmentation and
+  the object mask do not depend on it.
 
 Public API
     ``SceneGeometry.from_network(network)`` (any object with ``drivable_polygons()`` and ``lanes()``
@@ -57,6 +63,37 @@ GRASS = np.array([70, 120, 55], dtype=np.float64)
 ROAD = np.array([85, 85, 90], dtype=np.float64)
 WHITE = np.array([235, 235, 235], dtype=np.float64)
 YELLOW = np.array([230, 190, 40], dtype=np.float64)
+
+
+#: ground texture: (cell size m, weight) of each value-noise octave, and the amplitude per ground class
+TEXTURE_OCTAVES = ((0.5, 0.6), (2.0, 0.4))
+TEXTURE_AMPLITUDE = np.array([0.22, 0.16, 0.06, 0.06])  # grass, road, white, yellow
+
+
+def _lattice(i: np.ndarray, j: np.ndarray, salt: int) -> np.ndarray:
+    """A fixed pseudo-random value in [-1, 1) per integer lattice point (integer hash, no RNG state)."""
+    h = (i.astype(np.int64) * 73856093) ^ (j.astype(np.int64) * 19349663) ^ (salt * 83492791)
+    h = (h ^ (h >> 13)) * 1274126177
+    h = h ^ (h >> 16)
+    return (h & 0xFFFF).astype(np.float64) / 32768.0 - 1.0
+
+
+def ground_texture(xy: np.ndarray) -> np.ndarray:
+    """The ground pattern at global points [..., 2] (m): value noise (smoothstep-interpolated lattice
+    values) summed over :data:`TEXTURE_OCTAVES`, in [-1, 1]. A pure function of the position."""
+    out = np.zeros(xy.shape[:-1])
+    for k, (cell, weight) in enumerate(TEXTURE_OCTAVES):
+        g = xy / cell
+        i0 = np.floor(g).astype(np.int64)
+        f = g - i0
+        f = f * f * (3.0 - 2.0 * f)
+        x0, y0 = i0[..., 0], i0[..., 1]
+        v00, v10 = _lattice(x0, y0, k), _lattice(x0 + 1, y0, k)
+        v01, v11 = _lattice(x0, y0 + 1, k), _lattice(x0 + 1, y0 + 1, k)
+        top = v00 + f[..., 0] * (v10 - v00)
+        bottom = v01 + f[..., 0] * (v11 - v01)
+        out += weight * (top + f[..., 1] * (bottom - top))
+    return out
 
 
 def category_colour(category: str) -> np.ndarray:
@@ -207,9 +244,10 @@ def ego_to_global(points: np.ndarray, ego_pose: Sequence[float]) -> np.ndarray:
 class FrameRenderer:
     """Renders frames of one camera; the per-pixel ground rays are computed once."""
 
-    def __init__(self, camera: PinholeCamera, max_range_m: float = 80.0):
+    def __init__(self, camera: PinholeCamera, max_range_m: float = 80.0, texture: bool = True):
         self.camera = camera
         self.max_range_m = float(max_range_m)
+        self.texture = bool(texture)
         centres = camera.pixel_centres()
         ground = camera.backproject_ground(centres, max_range_m=max_range_m)
         self.ground_mask = ~np.isnan(ground[..., 0])                      # [H, W]
@@ -223,6 +261,8 @@ class FrameRenderer:
             d = np.linalg.norm(a - b, axis=-1)
             feet.append(np.where(np.isnan(d), np.inf, d))
         foot = np.minimum(*feet)
+        # the texture fades where a pixel's footprint (its larger extent) outgrows the finest cells
+        self.texture_fade = np.clip(TEXTURE_OCTAVES[0][0] / np.maximum(*feet), 0.0, 1.0)
         need = np.maximum(BORDER_MIN_HALF_WIDTH_M, 0.5 * foot)
         self.border_level = np.minimum(np.searchsorted(BORDER_LEVELS_M, need - 1e-9), len(BORDER_LEVELS_M) - 1)
         dist = np.linalg.norm(self.ground_ego - camera.translation[:2], axis=-1)
@@ -237,6 +277,7 @@ class FrameRenderer:
         #: colour of every ground pixel for each class (grass, road, white, yellow), fog applied: [4, G, 3]
         self.palette = np.round(np.stack([GRASS, ROAD, WHITE, YELLOW])[:, None, :] * (1 - fog)
                                 + HAZE * fog).astype(np.uint8)
+        self.fog = self.ground_fog[:, None]
         self.uv = centres
 
     def render(self, geometry: SceneGeometry, ego_pose: Sequence[float],
@@ -255,7 +296,12 @@ class FrameRenderer:
 
         cls = drivable.astype(np.int64) + white * 1 + yellow * 2  # 0 grass, 1 road, 2 white, 3 yellow
         rgb = self.background.copy()
-        rgb[self.ground_mask] = self.palette[cls, np.arange(len(cls))]
+        if self.texture:
+            shade = 1.0 + TEXTURE_AMPLITUDE[cls] * self.texture_fade * ground_texture(xy)
+            base = np.stack([GRASS, ROAD, WHITE, YELLOW])[cls] * shade[:, None]
+            rgb[self.ground_mask] = np.round(np.clip(base * (1 - self.fog) + HAZE * self.fog, 0, 255)).astype(np.uint8)
+        else:
+            rgb[self.ground_mask] = self.palette[cls, np.arange(len(cls))]
 
         objects = np.zeros((h, w), dtype=bool)
         boxes = []
