@@ -28,7 +28,7 @@ STAGE_SECTIONS = {"tokenizer": ("seed", "threads", "data", "tokenizer"), "vla_pr
                   "vla_finetune": ("finetune",), "reward_dataset": ("rewards",), "policy": ("policy",),
                   "refine": ("refine",)}
 REFINE_KINDS = ("transformer", "lstm", "gru", "none")
-REFINE_BASES = ("vla", "cv")
+REFINE_BASES = ("vla", "cv", "motion")
 LR_SCHEDULES = ("constant", "cosine")
 STATE_TRAJECTORIES = ("vla", "pair")
 VLA_KINDS = ("compact", "hf")
@@ -42,13 +42,17 @@ DEFAULTS: dict[str, Any] = {
     "threads": 2,
     # history_frames: frames per input, the current one and the past (0.5 s apart), stacked on the
     # channels of the tokenizer's and the VLA's input; 1 = the current image only
-    "data": {"use_risky": True, "max_train_samples": None, "history_frames": 1},
+    # camera_sweep: each frame also stacks its camera sweep (the CAM_FRONT frame 1/12 s before it,
+    # rendered by `vdrive-eval synth --camera`), so that the motion between the two shows the speed
+    "data": {"use_risky": True, "max_train_samples": None, "history_frames": 1, "camera_sweep": False},
     "tokenizer": {"image_downsample": 2, "steps": 300, "batch_size": 16, "lr": 2e-3,
                   "model": {"hidden": 32, "code_dim": 16, "codebook_size": 64, "n_down": 3, "beta": 0.25}},
     # kind: the VLA behind the protocol (vdrive_eval/model/vla.py), "compact" (patch .. dropout) or "hf" (a
     # Hugging Face LLaVA-style model built from the "hf" section, randomly initialised, no download; or,
     # with hf.pretrained a local save_pretrained folder, that model, its .safetensors weights only)
-    "vla": {"kind": "compact", "ego_status": False, "image_downsample": 2, "patch": 8, "d_model": 64, "layers": 2,
+    # motion: the plane sweep's motion cost curve (vdrive_eval/model/motion.py, from the keyframe and its
+    # camera sweep, pixels only) joins the VLA's status token; needs data.camera_sweep
+    "vla": {"kind": "compact", "ego_status": False, "motion": False, "image_downsample": 2, "patch": 8, "d_model": 64, "layers": 2,
             "heads": 4, "dropout": 0.0,
             "action_bins": 21, "waypoint_bins": 81, "x_range_m": [-2.0, 46.0], "y_range_m": [-24.0, 24.0],
             "scale_with_step": True, "decode_window": 3,
@@ -181,7 +185,13 @@ def validate_config(raw: Any, source: str) -> dict:
     if rm["ego_status"] and not cfg["vla"]["ego_status"]:
         raise input_error("config key 'refine.model.ego_status' is true but 'vla.ego_status' is false: a "
                           "configuration without the ego-status token sees no ego status anywhere", source)
+    if rm["base"] == "motion" and not cfg["data"]["camera_sweep"]:
+        raise input_error("config key 'refine.model.base' is 'motion': the speed read from the pixels needs "
+                          "'data.camera_sweep' true", source)
     v = cfg["vla"]
+    if v["motion"] and not cfg["data"]["camera_sweep"]:
+        raise input_error("config key 'vla.motion' is true but 'data.camera_sweep' is false: the motion cost "
+                          "curve is read from the camera sweep", source)
     if v["kind"] not in VLA_KINDS:
         raise input_error(f"config key 'vla.kind' is {v['kind']!r}: expected {', '.join(VLA_KINDS)}", source)
     if v["kind"] == "hf":
@@ -191,9 +201,10 @@ def validate_config(raw: Any, source: str) -> dict:
             if hf[a] % hf[b]:
                 raise input_error(f"config key 'vla.hf.{a}' ({hf[a]}) must be a multiple of 'vla.hf.{b}' ({hf[b]})",
                                   source)
-        if v["ego_status"]:
-            raise input_error("config key 'vla.ego_status' is true but 'vla.kind' is 'hf': the Hugging Face "
-                              "adapter takes no ego-status input", source)
+        if v["ego_status"] or v["motion"]:
+            key = "ego_status" if v["ego_status"] else "motion"
+            raise input_error(f"config key 'vla.{key}' is true but 'vla.kind' is 'hf': the Hugging Face "
+                              "adapter takes no status token", source)
     if v["d_model"] % v["heads"]:
         raise input_error(f"config key 'vla.d_model' ({v['d_model']}) must be a multiple of 'vla.heads' "
                           f"({v['heads']})", source)

@@ -62,6 +62,10 @@ class ModelData:
     extras: dict = field(default_factory=dict)  # whatever the reward function needs (masks, cameras, agents)
     prev_index: np.ndarray | None = None  # [N] int64, -1 at a scene's start (None: no past frames known)
     has_prev: np.ndarray | None = None    # [N] bool: a previous sample exists (None: all True, old callers)
+    sweep_image: np.ndarray | None = None        # [N, C, H, W] the camera sweep before each keyframe (None: none)
+    risky_sweep_image: np.ndarray | None = None  # [N, C, H, W] the risky frame's sweep
+    motion: np.ndarray | None = None        # [N, K] motion cost curve from the sweep (with_camera_sweep)
+    motion_speed: np.ndarray | None = None  # [N] the speed it reads (m/s; vdrive_eval.model.motion)
 
     def __len__(self) -> int:
         return len(self.tokens)
@@ -91,7 +95,7 @@ class ModelData:
             elif f.name == "extras":
                 out[f.name] = {k: (val[idx] if isinstance(val, np.ndarray) and len(val) == len(self) else val)
                                for k, val in v.items()}
-            elif f.name == "has_prev" and v is None:
+            elif v is None:
                 out[f.name] = None
             elif f.name in ("next_index", "prev_index"):
                 if v is None:
@@ -102,6 +106,28 @@ class ModelData:
             else:
                 out[f.name] = v[idx]
         return ModelData(**out)
+
+
+def with_camera_sweep(data: ModelData) -> ModelData:
+    """``data`` with each frame's camera sweep stacked on its channels (``data.camera_sweep``): every
+    image becomes ``[keyframe, its sweep]`` ``[N, 2C, H, W]`` (the sweep 1/12 s older, so the motion
+    between them shows the ego's speed), the risky frames likewise, and ``motion`` / ``motion_speed``
+    hold the plane sweep's cost curve and speed (:func:`vdrive_eval.model.motion.motion_of`, from the
+    pixels only); everything else is shared."""
+    from vdrive_eval.model.motion import motion_of
+
+    from vdrive_eval.errors import input_error
+
+    if data.sweep_image is None or data.risky_sweep_image is None:
+        raise input_error("config key 'data.camera_sweep' is true but these data have no camera sweeps "
+                          "(render the camera world again with `vdrive-eval synth --camera`)",
+                          data.extras.get("data_dir"))
+    out = ModelData(**{f.name: getattr(data, f.name) for f in fields(data)})
+    out.motion, out.motion_speed = motion_of(data)
+    out.image = np.concatenate([data.image, data.sweep_image], axis=1)
+    out.risky_image = np.concatenate([data.risky_image, data.risky_sweep_image], axis=1)
+    out.sweep_image = out.risky_sweep_image = None
+    return out
 
 
 def history_index(data: ModelData, frames: int) -> np.ndarray:
@@ -148,6 +174,9 @@ def random_model_data(n: int = 24, image_hw: tuple[int, int] = (32, 64), horizon
     risky_traj = traj + np.stack([np.zeros_like(t), 0.5 * t**2], -1)[None]
     risky_action = action.copy()
     risky_action[:, 0] = np.clip(action[:, 0] - 0.6, -1, 1)
+    # the "sweep": the image moved down by one row per 4 m/s (what a camera sweep's motion shows)
+    shift = np.clip(np.round(speed / 4), 0, h // 4).astype(int)
+    sweep = np.stack([np.roll(im, int(sh), axis=1) for im, sh in zip(image, shift)])
     return ModelData(
         tokens=[f"rand{i:04d}" for i in range(n)], image=image, seg=seg,
         prev_action=np.where(has_prev[:, None], action[prev], 0).astype(np.float32),
@@ -157,7 +186,8 @@ def random_model_data(n: int = 24, image_hw: tuple[int, int] = (32, 64), horizon
         risky_image=np.flip(image, axis=3).copy(), risky_seg=np.flip(seg, axis=3).copy(),
         risky_trajectory=risky_traj.astype(np.float32), risky_action=risky_action, has_risky=np.ones(n, bool),
         ego_status=np.stack([speed, np.zeros(n, np.float32), steer * 0.1], -1).astype(np.float32),
-        prev_index=np.where(pos > 0, np.arange(n) - 1, -1).astype(np.int64), has_prev=has_prev)
+        prev_index=np.where(pos > 0, np.arange(n) - 1, -1).astype(np.int64), has_prev=has_prev,
+        sweep_image=sweep, risky_sweep_image=np.flip(sweep, axis=3).copy())
 
 
 #: reward_fn(data, sample indices [M], trajectories [M, T, 2], actions [M, 3], controls [M, T+1, 3] | None) -> [M]
@@ -235,6 +265,11 @@ def load_model_data(data_dir: str, split: str) -> ModelData:
 
     hw = (int(world.index["height"]), int(world.index["width"]))
     image = np.stack([decode_png(image_path(root, f), hw) for f in a["image_files"][rows]]).transpose(0, 3, 1, 2)
+    sweeps = None  # the camera sweeps, where the world has them (``data.camera_sweep`` stacks them)
+    if "sweep_files" in a:
+        sweeps = (np.stack([decode_png(image_path(root, f), hw) for f in a["sweep_files"][rows]])
+                  .transpose(0, 3, 1, 2).astype(np.float32) / 255.0,
+                  a["risky_sweep_rgb"][rows].transpose(0, 3, 1, 2).astype(np.float32) / 255.0)
     has_prev = a["prev_index"][rows] >= 0
     prev = np.where(has_prev, a["prev_index"][rows], rows)  # own row only where masked out below
     speed = a["speed_mps"].astype(np.float32)
@@ -259,7 +294,8 @@ def load_model_data(data_dir: str, split: str) -> ModelData:
         extras={"world": world, "rows": rows, "reward_fn": paper_reward, "data_dir": str(root.resolve()),
                 "source": f"{root} ({version}, {split})"},
         # past frames: the previous sample's position in this split (-1 at a scene's start or not kept)
-        prev_index=np.where(has_prev, remap[prev], -1), has_prev=has_prev)
+        prev_index=np.where(has_prev, remap[prev], -1), has_prev=has_prev,
+        sweep_image=None if sweeps is None else sweeps[0], risky_sweep_image=None if sweeps is None else sweeps[1])
     return data
 
 

@@ -23,7 +23,7 @@ from vdrive_eval.geometry.heading import headings_from_displacement
 from vdrive_eval.io.formats import PRED_FORMAT, PRED_VERSION
 from vdrive_eval.model.checkpoint import RunDir
 from vdrive_eval.model.config import STAGES, code_version
-from vdrive_eval.model.data import COMMAND_NAMES, ModelData
+from vdrive_eval.model.data import COMMAND_NAMES, ModelData, with_camera_sweep
 from vdrive_eval.model.models import Models, load_models, policy_U, vla_predict
 from vdrive_eval.model.refine import refine_inputs
 from vdrive_eval.model.runtime import Runtime, deterministic
@@ -56,13 +56,16 @@ def load_run(run_dir: str | os.PathLike, device: str = "cpu") -> LoadedRun:
 def predict(loaded: LoadedRun, data: ModelData, seed: int = 0) -> dict[str, dict]:
     """Per-sample predictions (canonical predictions-file entries) of a loaded run on ``data``."""
     info, cfg, models, device = loaded.info, loaded.cfg, loaded.models, loaded.rt.device
+    if cfg["data"]["camera_sweep"]:
+        data = with_camera_sweep(data)
     if list(data.image_shape) != info["image_shape"] or data.horizon != info["horizon"]:
         raise input_error(f"data have images {data.image_shape} and horizon {data.horizon}, the run was trained "
                           f"on {tuple(info['image_shape'])} and {info['horizon']}", loaded.run.path)
     with deterministic(cfg["threads"], cuda=device.type == "cuda"):
         pred = vla_predict(models.vla, data, cfg, device)
         U = policy_U(models, data, pred, device, seed)
-        traj = models.refiner(pred["trajectory"], U, **refine_inputs(models.refiner, pred, data.ego_status, device)
+        traj = models.refiner(pred["trajectory"], U, **refine_inputs(models.refiner, pred, data.ego_status, device,
+                                                                         data.motion_speed)
                               ).cpu().numpy().astype(np.float64)
     heading = headings_from_displacement(traj)  # the metrics' rule (geometry/heading.py)
     action = U[:, 0].cpu().numpy().astype(np.float64)

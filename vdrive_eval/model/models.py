@@ -108,7 +108,7 @@ def build_compact_vla(cfg: dict, layout: TokenLayout, image_shape) -> CompactVLA
     """``vla.kind: compact``: the built-in :class:`~vdrive_eval.model.vla.CompactVLA`."""
     v = cfg["vla"]
     return CompactVLA(layout, tuple(image_shape), v["patch"], v["d_model"], v["layers"], v["heads"], v["dropout"],
-                      ego_status_dim=3 if v["ego_status"] else 0)
+                      ego_status_dim=status_dim(cfg))
 
 
 def build_hf_vla(cfg: dict, layout: TokenLayout, image_shape) -> nn.Module:
@@ -147,10 +147,25 @@ def build_vla(cfg: dict, image_shape, n_codes: int, codebook_size: int, horizon:
 EGO_STATUS_SCALE = (10.0, 3.0, 0.5)
 
 
+def status_dim(cfg: dict) -> int:
+    """Width of the VLA's status token: the ego status (3, ``vla.ego_status``, an extension) and the
+    motion cost curve read from the pixels (``vla.motion``, :mod:`vdrive_eval.model.motion`)."""
+    from vdrive_eval.model.motion import DEFAULT_SHIFTS_M
+
+    return (3 if cfg["vla"]["ego_status"] else 0) + (len(DEFAULT_SHIFTS_M) if cfg["vla"]["motion"] else 0)
+
+
 def ego_status_input(data: ModelData, cfg: dict, device, sl=slice(None)) -> torch.Tensor | None:
-    if not cfg["vla"]["ego_status"]:
-        return None
-    return as_tensor(data.ego_status[sl], device) / torch.tensor(EGO_STATUS_SCALE, device=device)
+    """The VLA's status token input [B, status_dim] of the samples ``sl`` (None when it has none)."""
+    parts = []
+    if cfg["vla"]["ego_status"]:
+        parts.append(as_tensor(data.ego_status[sl], device) / torch.tensor(EGO_STATUS_SCALE, device=device))
+    if cfg["vla"]["motion"]:
+        if data.motion is None:
+            raise input_error("config key 'vla.motion' is true but the data have no motion features "
+                              "('data.camera_sweep' must be true)")
+        parts.append(as_tensor(data.motion[sl], device))
+    return torch.cat(parts, dim=-1) if parts else None
 
 
 @dataclass

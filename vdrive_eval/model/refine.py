@@ -17,6 +17,10 @@ Extensions beyond the paper (``refine.model`` config keys; their defaults give t
   of ``c``: ``c_hat = Decode(...) + c_cv`` with ``c_cv[k] = (v k dt, 0)``, ``v`` the backward-only
   speed of the ego status (``dt`` = 0.5 s). ``c`` still enters through ``Proj(c)``. A zero
   ``Decode`` returns the constant-velocity rollout. Needs ``ego_status``.
+* ``base: "motion"``: the same rollout at the speed read from the pixels instead
+  (:mod:`vdrive_eval.model.motion`: the plane sweep between the camera sweep and its keyframe), which
+  also joins ``U`` in the MLP (divided by 10 m/s). Needs ``data.camera_sweep``; sees no ego status, so
+  a paper-input configuration may use it.
 * ``ego_status: true``: the ego status ``e`` = (speed m/s, acceleration m/s^2, yaw rate rad/s, all
   from the current and the previous sample) joins ``U`` in the MLP: ``Tile(MLP([U, e / s_e]))``
   with ``s_e`` = :data:`EGO_SCALE`.
@@ -35,7 +39,7 @@ import torch
 from torch import nn
 
 REFINERS = ("transformer", "lstm", "gru", "none")
-BASES = ("vla", "cv")
+BASES = ("vla", "cv", "motion")
 #: divisor of (speed m/s, acceleration m/s^2, yaw rate rad/s) before the head's MLP
 EGO_SCALE = (10.0, 3.0, 0.5)
 #: seconds between waypoints (the camera world's 2 Hz)
@@ -74,7 +78,8 @@ class RefinementHead(nn.Module):
         d_model = d_traj + d_action
         self.proj = nn.Linear(2, d_traj)
         self.pos = nn.Parameter(torch.randn(horizon, d_traj) * 0.02)
-        d_u = 6 + (3 if self.use_ego else 0) + (3 if self.use_command else 0)
+        self.use_motion = base == "motion"
+        d_u = 6 + (3 if self.use_ego else 0) + (3 if self.use_command else 0) + (1 if self.use_motion else 0)
         self.mlp = nn.Sequential(nn.Linear(d_u, d_action), nn.ReLU(), nn.Linear(d_action, d_action))
         if encoder == "transformer":
             layer = nn.TransformerEncoderLayer(d_model, heads, 2 * d_model, dropout, batch_first=True)
@@ -87,9 +92,10 @@ class RefinementHead(nn.Module):
         self.register_buffer("ego_scale", torch.tensor(EGO_SCALE), persistent=False)
 
     def forward(self, c: torch.Tensor, U: torch.Tensor, command: torch.Tensor | None = None,
-                ego_status: torch.Tensor | None = None) -> torch.Tensor:
+                ego_status: torch.Tensor | None = None, motion_speed: torch.Tensor | None = None) -> torch.Tensor:
         """Refined trajectory [B, T, 2] from ``c`` [B, T, 2], ``U`` [B, 2, 3] and, when the head was
-        built to use them, the VLA's ``command`` [B, 3] one-hot and ``ego_status`` [B, 3]."""
+        built to use them, the VLA's ``command`` [B, 3] one-hot, ``ego_status`` [B, 3] and the
+        speed read from the pixels ``motion_speed`` [B] (m/s)."""
         if c.shape[1:] != (self.horizon, 2) or U.shape[1:] != (2, 3):
             raise ValueError(f"expected c [B, {self.horizon}, 2] and U [B, 2, 3], got {tuple(c.shape)}, {tuple(U.shape)}")
         u = [U.reshape(U.shape[0], 6)]
@@ -101,13 +107,21 @@ class RefinementHead(nn.Module):
             if command is None or command.shape != (c.shape[0], 3):
                 raise ValueError("this refinement head needs the VLA's command [B, 3] (one-hot)")
             u.append(command.to(c.dtype))
+        if self.use_motion:
+            if motion_speed is None or motion_speed.shape != (c.shape[0],):
+                raise ValueError("this refinement head needs motion_speed [B] (base 'motion')")
+            u.append(motion_speed.to(c.dtype)[:, None] / 10.0)
         traj = self.proj(c / self.scale) + self.pos
         act = self.mlp(torch.cat(u, dim=-1)).unsqueeze(1).expand(-1, self.horizon, -1)
         h = torch.relu(torch.cat([traj, act], dim=-1))
         h = self.encoder(h)
         if isinstance(h, tuple):  # recurrent encoders return (output, state)
             h = h[0]
-        base = c if self.base == "vla" else cv_rollout(ego_status[:, 0], self.horizon).to(c.dtype)
+        if self.base == "vla":
+            base = c
+        else:
+            speed = ego_status[:, 0] if self.base == "cv" else motion_speed
+            base = cv_rollout(speed.to(c.dtype), self.horizon)
         return self.decode(h) * self.scale + base
 
 
@@ -115,9 +129,9 @@ class IdentityRefiner(nn.Module):
     """The ``none`` ablation: ``c_hat = c`` (no parameters to train)."""
 
     kind = "none"
-    use_ego = use_command = False
+    use_ego = use_command = use_motion = False
 
-    def forward(self, c: torch.Tensor, U: torch.Tensor, command=None, ego_status=None) -> torch.Tensor:
+    def forward(self, c: torch.Tensor, U: torch.Tensor, command=None, ego_status=None, motion_speed=None) -> torch.Tensor:
         return c
 
 
@@ -128,10 +142,15 @@ def make_refiner(kind: str, horizon: int = 6, **kwargs) -> nn.Module:
     return RefinementHead(kind, horizon, **kwargs)
 
 
-def refine_inputs(refiner: nn.Module, pred: dict, ego_status, device) -> dict:
+def refine_inputs(refiner: nn.Module, pred: dict, ego_status, device, motion_speed=None) -> dict:
     """Keyword inputs beyond ``(c, U)`` that ``refiner`` was built to use: the VLA's command (one-hot,
-    from ``pred["command"]``) and the ego status [N, 3] (numpy or torch)."""
+    from ``pred["command"]``), the ego status [N, 3] and the speed read from the pixels [N] (numpy or
+    torch)."""
     out = {}
+    if getattr(refiner, "use_motion", False):
+        if motion_speed is None:
+            raise ValueError("this refinement head needs the motion speed (data.camera_sweep)")
+        out["motion_speed"] = torch.as_tensor(motion_speed, dtype=torch.float32, device=device)
     if getattr(refiner, "use_command", False):
         out["command"] = torch.nn.functional.one_hot(pred["command"].long(), 3).float().to(device)
     if getattr(refiner, "use_ego", False):

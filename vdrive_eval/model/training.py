@@ -22,7 +22,7 @@ from vdrive_eval.errors import input_error
 from vdrive_eval.io.files import write_bytes_atomic, write_json_atomic, write_text_atomic
 from vdrive_eval.model.checkpoint import RunDir, load_weights
 from vdrive_eval.model.config import STAGES, reusable_stages
-from vdrive_eval.model.data import ModelData
+from vdrive_eval.model.data import ModelData, with_camera_sweep
 from vdrive_eval.model.models import Models, build_vla, code_grid, load_models, load_tokenizer
 from vdrive_eval.model.progress import StageProgress
 from vdrive_eval.model.runtime import Runtime, deterministic
@@ -95,6 +95,8 @@ def _train(cfg, data, run_dir, rt: Runtime, progress, log, reuse_from) -> dict:
         raise input_error("the training split has no samples")
     if cfg["data"]["max_train_samples"]:
         data = data.subset(np.arange(min(len(data), int(cfg["data"]["max_train_samples"]))))
+    if cfg["data"]["camera_sweep"]:
+        data = with_camera_sweep(data)
     data_info = {"image_shape": list(data.image_shape), "horizon": data.horizon, "train_samples": len(data),
                  "data_dir": data.extras.get("data_dir")}
     if rt.is_main:

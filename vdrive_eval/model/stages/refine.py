@@ -23,7 +23,7 @@ def train_refine(cfg, data, rt, progress, models: Models, seed):
     rt.broadcast(refiner)
     pred = vla_predict(models.vla, data, cfg, device)
     U = policy_U(models, data, pred, device, seed)
-    extra = refine_inputs(refiner, pred, data.ego_status, device)
+    extra = refine_inputs(refiner, pred, data.ego_status, device, data.motion_speed)
     c, target = pred["trajectory"], as_tensor(data.trajectory, device)
     model = rt.wrap(refiner)
     opt = torch.optim.Adam(refiner.parameters(), lr=rcfg["lr"])
