@@ -6,9 +6,11 @@ status are the sample's own in every condition):
 
 * ``real``: each sample's own frames;
 * ``mean image``: every frame replaced by the mean image of the *train* split (pixel-wise), so the
-  input carries no per-sample visual information (and, with ``data.history_frames`` > 1, no motion);
+  input carries no per-sample visual information (and, with ``data.history_frames`` > 1 or the camera
+  sweep, no motion: the sweep is replaced by the same mean image);
 * ``shuffled``: every sample gets the input frames of another val sample (a random derangement, no
-  sample keeps its own; with past frames the whole stack moves, so each stack stays a real clip).
+  sample keeps its own; with past frames the whole stack moves, so each stack stays a real clip, and
+  the camera sweep moves with its keyframe).
 
 For each condition: L2 at 1/2/3 s and collision (protocol ``--protocol``, default ``vdrive``) on
 the val ground truth of the same camera world, and how far the predicted trajectories move from
@@ -50,6 +52,8 @@ def derangement(n: int, seed: int) -> np.ndarray:
 def with_mean_image(data, mean: np.ndarray):
     out = copy.copy(data)
     out.image = np.broadcast_to(mean.astype(np.float32), data.image.shape).copy()
+    if data.sweep_image is not None:  # no motion either: the sweep is the same mean image
+        out.sweep_image = out.image.copy()
     return out
 
 
@@ -58,6 +62,8 @@ def with_images_of(data, perm: np.ndarray):
     through a re-mapped ``prev_index``, its past frames); nothing else changes."""
     out = copy.copy(data)
     out.image = data.image[perm]
+    if data.sweep_image is not None:
+        out.sweep_image = data.sweep_image[perm]
     if data.prev_index is not None:
         inv = np.argsort(perm)
         p = data.prev_index[perm]

@@ -7,13 +7,18 @@ current speed is far better). One frame cannot show speed; past frames can (lane
 motion). This script measures how much of the speed each frame count recovers, with nothing else in
 the way: same CNN, same steps, same seed, only the input frames differ.
 
-Rows: the train-mean constant; CNN on F = 1, 2, 3 frames. Scored on the val split (speed from the
-camera world, m/s): MAE and RMSE over every sample and over the samples with a full history (at
-least F - 1 earlier samples in their scene; before that the earliest frame is held, no motion).
+Rows: the train-mean constant; where the world has camera sweeps, the fixed plane sweep of
+:mod:`vdrive_eval.model.motion` (the keyframe and its sweep matched on the ground plane, no
+training; what ``vla.motion`` and ``refine.model.base: motion`` read); CNN on F = 1, 2, 3 frames; with ``--frames 1s,3s`` (an ``s`` after
+the count) each frame also stacks its camera sweep, the CAM_FRONT frame 1/12 s before it
+(``data.camera_sweep``, :func:`vdrive_eval.model.data.with_camera_sweep`; the world must have been
+rendered with sweeps). Scored on the val split (speed from the camera world, m/s): MAE and RMSE over
+every sample and over the samples with a full history (at least F - 1 earlier samples in their scene;
+before that the earliest frame is held, no motion).
 
 Usage::
 
-    python benchmarks/speed_from_pixels.py --data CAMERA_WORLD [--steps 1500] [--seed 0] [--downsample 2] [--frames 1,2,3]
+    python benchmarks/speed_from_pixels.py --data CAMERA_WORLD [--steps 1500] [--seed 0] [--downsample 2] [--frames 1,2,3,1s]
         [--out reports/model/speed_from_pixels.md]
 """
 
@@ -90,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from vdrive_eval.io.files import write_json_atomic, write_text_atomic
-    from vdrive_eval.model.data import history_index, load_model_data
+    from vdrive_eval.model.data import history_index, load_model_data, with_camera_sweep
 
     torch.set_num_threads(args.threads)
     train = load_model_data(args.data, "train")
@@ -103,18 +108,32 @@ def main(argv: list[str] | None = None) -> int:
     const = np.full(len(val), float(train.ego_status[:, 0].mean()))
     rows.append({"method": "train-mean constant", "frames": 0, "seconds": 0.0,
                  **scores(const, truth, depth >= 0)})
-    for frames in [int(f) for f in args.frames.split(",")]:
+    if val.sweep_image is not None:
+        # the fixed plane sweep between each keyframe and its camera sweep (no training; vdrive_eval.model.motion)
+        from vdrive_eval.model.motion import motion_of
+
         t = time.perf_counter()
-        out = fit_and_score(train, val, frames, args.steps, args.seed, args.downsample)
+        _, speed = motion_of(val)
+        rows.append({"method": "plane sweep, keyframe + camera sweep (fixed, no training)", "frames": 1,
+                     "camera_sweep": True, "seconds": time.perf_counter() - t,
+                     **scores(speed.astype(np.float64), truth, depth >= 0)})
+        print(rows[-1], flush=True)
+    for spec in [f for f in args.frames.split(",") if f]:
+        sweep = spec.endswith("s")
+        frames = int(spec.removesuffix("s"))
+        t = time.perf_counter()
+        pair = (with_camera_sweep(train), with_camera_sweep(val)) if sweep else (train, val)
+        out = fit_and_score(*pair, frames, args.steps, args.seed, args.downsample)
         full = depth >= frames - 1 if frames > 1 else np.ones(len(val), bool)
-        rows.append({"method": f"CNN, {frames} frame{'s' if frames > 1 else ''}", "frames": frames,
+        name = f"CNN, {frames} frame{'s' if frames > 1 else ''}" + (" + camera sweep" if sweep else "")
+        rows.append({"method": name, "frames": frames, "camera_sweep": sweep,
                      "seconds": time.perf_counter() - t, **scores(out["pred"], truth, full)})
         print(rows[-1], flush=True)
     lines = [f"# Speed from pixels on {args.data} (val, {len(val)} samples)", "",
              f"A CNN (3 conv layers, a 2-layer head) regresses the current ego speed (m/s) from the "
              f"stacked frames, downsampled {args.downsample}x; {args.steps} AdamW steps of 64 on the train split "
              f"({len(train)} samples), seed {args.seed}, {args.threads} CPU thread(s). 'full history': val samples "
-             "with at least frames - 1 earlier samples in their scene. Val speed: mean "
+             "with at least frames - 1 earlier samples in their scene; the plane sweep is not trained. Val speed: mean "
              f"{truth.mean():.2f}, sd {truth.std():.2f} m/s. Written by benchmarks/speed_from_pixels.py.", "",
              "| input | MAE (m/s) | RMSE (m/s) | MAE, full history (m/s) | n full history | train s |",
              "|---|---|---|---|---|---|"]
