@@ -90,7 +90,8 @@ def test_vla_kind_selects_the_implementation_in_one_factory():
     assert isinstance(vla, CompactVLA) and is_vla(vla)
     with pytest.raises(InputError, match="config key 'vla.kind' is 'gpt': expected compact, hf"):
         pipeline.load_config("tiny", {"vla": {"kind": "gpt"}})
-    with pytest.raises(InputError, match="'vla.kind' is 'hf': the Hugging Face adapter takes no ego-status"):
+    with pytest.raises(InputError, match="'vla.ego_status' is true but 'vla.kind' is 'hf': the Hugging Face adapter "
+                                         "takes no status token"):
         pipeline.load_config("tiny", {"vla": {"kind": "hf", "ego_status": True}})
     with pytest.raises(InputError, match=r"'vla.hf.text_hidden' \(30\) must be a multiple of 'vla.hf.text_heads' \(4\)"):
         pipeline.load_config("tiny", {"vla": {"kind": "hf", "hf": {"text_hidden": 30}}})

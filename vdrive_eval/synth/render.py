@@ -72,9 +72,10 @@ TEXTURE_AMPLITUDE = np.array([0.22, 0.16, 0.06, 0.06])  # grass, road, white, ye
 
 def _lattice(i: np.ndarray, j: np.ndarray, salt: int) -> np.ndarray:
     """A fixed pseudo-random value in [-1, 1) per integer lattice point (integer hash, no RNG state)."""
-    h = (i.astype(np.int64) * 73856093) ^ (j.astype(np.int64) * 19349663) ^ (salt * 83492791)
-    h = (h ^ (h >> 13)) * 1274126177
-    h = h ^ (h >> 16)
+    with np.errstate(over="ignore"):  # the int64 products wrap on purpose
+        h = (np.asarray(i, np.int64) * 73856093) ^ (np.asarray(j, np.int64) * 19349663) ^ (salt * 83492791)
+        h = (h ^ (h >> 13)) * 1274126177
+        h = h ^ (h >> 16)
     return (h & 0xFFFF).astype(np.float64) / 32768.0 - 1.0
 
 
