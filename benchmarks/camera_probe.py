@@ -144,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
 
     frames = cfg["data"]["history_frames"]
     header = (f"# Camera probe: VDRive ({cfg['name']}) on {data_dir} (val, {len(val)} samples), protocol {args.protocol}\n\n"
-              f"Run {run_dir} (config {cfg['name']}: history_frames {frames}, ego_status {cfg['vla']['ego_status']}; "
+              f"Run {run_dir} (config {cfg['name']}: history_frames {frames}, camera_sweep "
+              f"{cfg['data']['camera_sweep']}, ego_status {cfg['vla']['ego_status']}, motion {cfg['vla']['motion']}; "
               f"trained on {loaded.info.get('train_samples', '?')} train samples{'' if train_s is None else f' in {train_s:.0f} s'}, "
               f"device {args.device}). L2 and collision averaged over the steps up to each horizon "
               f"({args.protocol}); 'moved vs real': per sample, the mean distance over the 6 steps between "

@@ -14,7 +14,10 @@ reward dataset and inference use nothing of a VLA but this Protocol (and ``torch
 ``vla.kind``. Inputs are one :class:`VLABatch`: ``image [B, C, H, W]`` float in [0, 1],
 ``prev_action [B, 3]``, ``prev_command [B, 3]`` one-hot, optional ``ego_status``. With the
 ``data.history_frames`` config key F > 1, ``image`` is ``[B, F*C, H, W]``: the current frame and the
-F - 1 previous ones of the scene stacked on the channels (:func:`vdrive_eval.model.models.stack_frames`).
+F - 1 previous ones of the scene stacked on the channels (:func:`vdrive_eval.model.models.stack_frames`);
+with ``data.camera_sweep`` each frame's C channels are its own and its camera sweep's (C = 6).
+``ego_status`` is the optional status token's input: the ego status (``vla.ego_status``) and/or the
+motion cost curve read from the pixels (``vla.motion``, :mod:`vdrive_eval.model.motion`).
 A VLA offers
 
 * ``layout``: its :class:`TokenLayout` (the output tokens, below);
