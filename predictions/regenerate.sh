@@ -13,11 +13,14 @@ vdrive-eval baseline ground-truth --out predictions/ground_truth.json
 python reports/make_noise_variants.py predictions/ego_mlp.json 0.25 0.5 --seed 0
 vdrive-eval ablation reports/baselines.toml
 bash benchmarks/ci_gate.sh || echo "the CI gate's numbers moved: if intended, bash benchmarks/ci_gate.sh --update ENTRY" >&2
-# VDRive (`small` config, 2-4 minutes of CPU training), only with --with-model:
+# VDRive (`small` and `small_temporal` configs, 3-5 minutes of CPU training each), only with --with-model:
 if [[ "${1:-}" == "--with-model" ]]; then
   work=$(mktemp -d)
   vdrive-eval synth --out "$work/synth_cam" --scenes 32 --seed 0 --camera
   vdrive-eval train --config small --data "$work/synth_cam" --out "$work/runs/small" --device cpu
   vdrive-eval run --checkpoint "$work/runs/small" --data "$work/synth_cam" --split val --out predictions/vdrive_small.json
+  vdrive-eval train --config small_temporal --data "$work/synth_cam" --out "$work/runs/small_temporal" --device cpu
+  vdrive-eval run --checkpoint "$work/runs/small_temporal" --data "$work/synth_cam" --split val \
+    --out predictions/vdrive_small_temporal.json
 fi
 python benchmarks/goldens.py check || true  # lists every golden that moved (each needs a changelog entry)

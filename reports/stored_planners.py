@@ -30,6 +30,7 @@ FILES = {
     "constant_velocity.json": "Constant velocity",
     "ego_mlp.json": "Ego-status MLP",
     "vdrive_small.json": "VDRive `small` (with an ego-status token)",
+    "vdrive_small_temporal.json": "VDRive `small_temporal` (the paper's inputs + camera sweep)",
     "ground_truth.json": "Ground truth (upper bound)",
 }
 

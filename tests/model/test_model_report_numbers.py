@@ -1,0 +1,108 @@
+"""The figures of the model report's results table come from the stored benchmark output.
+
+``reports/model/README.md`` quotes, between the ``model-results`` markers, every row's mean ± sd and
+per-seed values of L2 avg and collision avg; they must equal ``reports/model/model_vs_baselines.json``
+(written by ``benchmarks/model_vs_baselines.py``) to the printed digits, so a rerun that moves a
+number without the prose following it fails here.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+from tests.conftest import REPO
+
+REPORT = REPO / "reports" / "model" / "README.md"
+STORED = REPO / "reports" / "model" / "model_vs_baselines.json"
+
+
+def _rows() -> list[list[str]]:
+    text = REPORT.read_text(encoding="utf-8")
+    start, end = text.index("<!-- model-results:begin -->"), text.index("<!-- model-results:end -->")
+    rows = []
+    for line in text[start:end].splitlines():
+        if line.startswith("|") and not line.startswith("|---") and "method" not in line:
+            rows.append([c.strip() for c in line.strip().strip("|").split("|")])
+    return rows
+
+
+def _aggregate() -> dict[str, dict]:
+    doc = json.loads(STORED.read_text(encoding="utf-8"))
+    return {a["method"]: a for a in doc["aggregate"]}
+
+
+def _numbers(cell: str) -> list[float]:
+    return [float(x) for x in re.findall(r"-?\d+\.\d+", cell)]
+
+
+def test_the_table_has_the_rows_it_should():
+    names = [re.sub(r"[*`]", "", r[0]) for r in _rows()]
+    assert "VDRive (small)" in names and "VDRive (small_temporal)" in names and "constant velocity" in names
+    assert set(names) <= set(_aggregate()), set(names) - set(_aggregate())
+
+
+@pytest.mark.parametrize("row", _rows(), ids=lambda r: re.sub(r"[*`]", "", r[0]))
+def test_each_row_quotes_the_stored_values(row):
+    agg = _aggregate()[re.sub(r"[*`]", "", row[0])]
+    for (mean_cell, seeds_cell), key in (((row[1], row[2]), "l2_avg_m"), ((row[3], row[4]), "collision_avg_pct")):
+        stat = agg[key]
+        shown = _numbers(mean_cell)
+        assert shown[0] == pytest.approx(round(stat["mean"], 3), abs=1e-9), (key, mean_cell)
+        if stat["sd"] is not None:
+            assert shown[1] == pytest.approx(round(stat["sd"], 3), abs=1e-9), (key, mean_cell)
+        else:
+            assert len(shown) == 1
+        if seeds_cell != "-":
+            assert _numbers(seeds_cell) == [round(v, 3) for v in stat["values"]], (key, seeds_cell)
+
+
+def test_the_readme_quotes_only_stored_mean_and_sd_pairs():
+    """Every "mean ± sd" the README's model section quotes is one of the stored aggregates."""
+    text = (REPO / "README.md").read_text(encoding="utf-8")
+    section = text[text.index("## The VDRive model"):text.index("## Explorer")]
+    pairs = {(round(s["mean"], 3), round(s["sd"], 3)) for a in _aggregate().values()
+             for key, s in a.items() if isinstance(s, dict) and s.get("sd") is not None}
+    quoted = [(float(m), float(s)) for m, s in re.findall(r"(\d+\.\d+) ± (\d+\.\d+)", section)]
+    assert quoted, "the model section quotes no mean ± sd"
+    for q in quoted:
+        assert q in pairs, q
+
+
+@pytest.mark.parametrize("config", ["small_temporal", "small"])
+def test_camera_probe_tables_are_the_script_outputs(config):
+    """``camera_probe.md`` quotes the tables ``benchmarks/camera_probe.py`` wrote, verbatim."""
+    reading = (REPO / "reports" / "model" / "camera_probe.md").read_text(encoding="utf-8").splitlines()
+    written = (REPO / "reports" / "model" / f"camera_probe_{config}.md").read_text(encoding="utf-8").splitlines()
+    at = reading.index(f"<!-- probe:{config} -->")
+    start = next(i for i, line in enumerate(written) if line.startswith("| condition"))
+    assert reading[at + 1:at + 6] == written[start:start + 5]
+
+
+def test_speed_from_pixels_table_is_the_script_output():
+    reading = (REPO / "reports" / "model" / "speed_from_pixels.md").read_text(encoding="utf-8").splitlines()
+    written = (REPO / "reports" / "model" / "speed_from_pixels_sweep.md").read_text(encoding="utf-8").splitlines()
+    at = reading.index("<!-- speed:sweep -->")
+    start = next(i for i, line in enumerate(written) if line.startswith("| input"))
+    n = sum(1 for line in written[start:] if line.startswith("|"))
+    assert reading[at + 1:at + 1 + n] == written[start:start + n]
+
+
+def test_small_temporal_ablation_rows_score_as_quoted():
+    """Each row of the ``small_temporal`` ablation table re-scored from its stored predictions."""
+    from vdrive_eval.io.gt_load import load_groundtruth
+    from vdrive_eval.io.groundtruth import default_groundtruth_path
+    from vdrive_eval.io.predictions import load_predictions
+    from vdrive_eval.openloop.evaluate import evaluate
+
+    text = REPORT.read_text(encoding="utf-8")
+    block = text[text.index("<!-- st-ablation:begin -->"):text.index("<!-- st-ablation:end -->")]
+    rows = [[c.strip() for c in line.strip().strip("|").split("|")] for line in block.splitlines()
+            if line.startswith("| ") and not line.startswith("| variant")]
+    assert len(rows) == 3
+    gt = load_groundtruth(default_groundtruth_path())
+    for _, path, l2, col in rows:
+        metrics = evaluate(load_predictions(REPO / path.strip("`")), gt, "vdrive").summary["metrics"]
+        assert f"{metrics['l2_avg_m']:.3f}" == l2 and f"{metrics['collision_avg_pct']:.3f}" == col, path
