@@ -114,9 +114,8 @@ def with_camera_sweep(data: ModelData) -> ModelData:
     between them shows the ego's speed), the risky frames likewise, and ``motion`` / ``motion_speed``
     hold the plane sweep's cost curve and speed (:func:`vdrive_eval.model.motion.motion_of`, from the
     pixels only); everything else is shared."""
-    from vdrive_eval.model.motion import motion_of
-
     from vdrive_eval.errors import input_error
+    from vdrive_eval.model.motion import motion_of
 
     if data.sweep_image is None or data.risky_sweep_image is None:
         raise input_error("config key 'data.camera_sweep' is true but these data have no camera sweeps "
