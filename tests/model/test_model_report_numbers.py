@@ -19,9 +19,9 @@ REPORT = REPO / "reports" / "model" / "README.md"
 STORED = REPO / "reports" / "model" / "model_vs_baselines.json"
 
 
-def _rows() -> list[list[str]]:
+def _rows(block: str = "model-results") -> list[list[str]]:
     text = REPORT.read_text(encoding="utf-8")
-    start, end = text.index("<!-- model-results:begin -->"), text.index("<!-- model-results:end -->")
+    start, end = text.index(f"<!-- {block}:begin -->"), text.index(f"<!-- {block}:end -->")
     rows = []
     for line in text[start:end].splitlines():
         if line.startswith("|") and not line.startswith("|---") and "method" not in line:
@@ -29,8 +29,8 @@ def _rows() -> list[list[str]]:
     return rows
 
 
-def _aggregate() -> dict[str, dict]:
-    doc = json.loads(STORED.read_text(encoding="utf-8"))
+def _aggregate(stored=STORED) -> dict[str, dict]:
+    doc = json.loads(stored.read_text(encoding="utf-8"))
     return {a["method"]: a for a in doc["aggregate"]}
 
 
@@ -44,9 +44,14 @@ def test_the_table_has_the_rows_it_should():
     assert set(names) <= set(_aggregate()), set(names) - set(_aggregate())
 
 
-@pytest.mark.parametrize("row", _rows(), ids=lambda r: re.sub(r"[*`]", "", r[0]))
-def test_each_row_quotes_the_stored_values(row):
-    agg = _aggregate()[re.sub(r"[*`]", "", row[0])]
+#: (marked block of the report, the benchmark output it quotes)
+BLOCKS = (("model-results", STORED), ("model-results-64", STORED.with_name("larger_world.json")))
+
+
+@pytest.mark.parametrize(("row", "stored"), [(r, f) for b, f in BLOCKS for r in _rows(b)],
+                         ids=lambda v: re.sub(r"[*`]", "", v[0]) if isinstance(v, list) else v.name)
+def test_each_row_quotes_the_stored_values(row, stored):
+    agg = _aggregate(stored)[re.sub(r"[*`]", "", row[0])]
     for (mean_cell, seeds_cell), key in (((row[1], row[2]), "l2_avg_m"), ((row[3], row[4]), "collision_avg_pct")):
         stat = agg[key]
         shown = _numbers(mean_cell)
