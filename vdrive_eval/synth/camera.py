@@ -458,6 +458,7 @@ def render_camera(dataroot: str | os.PathLike, version: str, height: int = 96, w
         if sweep_s:
             out.update({key: [] for key in SWEEP_ARRAYS})
         files = []
+        cam_records: list[dict[str, Any]] = []
         for k, tok in enumerate(tokens):
             pose = poses[k]
             fut = np.arange(k + 1, k + T + 1)
@@ -490,8 +491,8 @@ def render_camera(dataroot: str | os.PathLike, version: str, height: int = 96, w
             rxy, ryaw, ru = _risky(kind, k, speed[k], u_mean[steps], agents_local, target, geom, pose, params)
             view = _view_step(kind, rxy, ryaw, agents_local, target)
             view_pose = np.array([*ego_to_global(rxy[view - 1], pose), pose[2] + ryaw[view - 1]])
-            view_tok = tokens[min(k + view, n - 1)]
-            rframe = renderer.render(geom, view_pose, [b for _, b in data.boxes.get(view_tok, [])])
+            view_boxes = [b for _, b in data.boxes.get(tokens[min(k + view, n - 1)], [])]
+            rframe = renderer.render(geom, view_pose, view_boxes)
             if sweep_s:
                 # the camera sweep sweep_s before the keyframe, and the risky frame's, on their paths
                 spose = sweep_pose(poses, speed, k, sweep_s)
@@ -502,17 +503,15 @@ def render_camera(dataroot: str | os.PathLike, version: str, height: int = 96, w
                 sname = f"{SWEEP_FOLDER}/{CHANNEL}/{scene['name']}__{CHANNEL}__{sweep_ts}.png"
                 files.append((root / sname, sframe.rgb))
                 rspose = risky_sweep_pose(rxy, ryaw, view, pose, sweep_s)
-                rsframe = renderer.render(geom, rspose, [b for _, b in data.boxes.get(view_tok, [])])
+                rsframe = renderer.render(geom, rspose, view_boxes)
                 for key, value in (("sweep_files", sname), ("sweep_pose", spose),
                                    ("risky_sweep_rgb", rsframe.rgb), ("risky_sweep_pose", rspose)):
                     out[key].append(value)
                 sweep_tok = _token("sample_data", CHANNEL, "sweep", tok)
-                new_sample_data.append({
+                cam_records.append({
                     "token": sweep_tok, "sample_token": tok, "ego_pose_token": sweep_tok,
                     "calibrated_sensor_token": calib_token, "timestamp": sweep_ts, "fileformat": "png",
-                    "is_key_frame": False, "height": cam.height, "width": cam.width, "filename": sname,
-                    "prev": _token("sample_data", CHANNEL, tokens[k - 1]) if k > 0 else "",
-                    "next": _token("sample_data", CHANNEL, tok)})
+                    "is_key_frame": False, "height": cam.height, "width": cam.width, "filename": sname})
                 new_ego_poses.append({"token": sweep_tok, "timestamp": sweep_ts,
                                       "rotation": yaw_quaternion(float(spose[2])),
                                       "translation": [float(spose[0]), float(spose[1]), 0.0]})
@@ -526,17 +525,18 @@ def render_camera(dataroot: str | os.PathLike, version: str, height: int = 96, w
                                ("risky_objects", rframe.objects)):
                 out[key].append(value)
 
-            new_sample_data.append({
+            cam_records.append({
                 "token": _token("sample_data", CHANNEL, tok), "sample_token": tok,
                 "ego_pose_token": _lidar_ego_pose_token(data, tok), "calibrated_sensor_token": calib_token,
                 "timestamp": data.timestamp[tok], "fileformat": "png", "is_key_frame": True,
-                "height": cam.height, "width": cam.width, "filename": fname,
-                "prev": (_token("sample_data", CHANNEL, "sweep", tok) if sweep_s
-                         else _token("sample_data", CHANNEL, tokens[k - 1]) if k > 0 else ""),
-                "next": ("" if k + 1 == n else _token("sample_data", CHANNEL, "sweep", tokens[k + 1]) if sweep_s
-                         else _token("sample_data", CHANNEL, tokens[k + 1]))})
+                "height": cam.height, "width": cam.width, "filename": fname})
             if progress is not None:
                 progress(1)
+        # the scene's CAM_FRONT records in time order (each sweep before its keyframe), chained
+        for i, rec in enumerate(cam_records):
+            rec["prev"] = cam_records[i - 1]["token"] if i > 0 else ""
+            rec["next"] = cam_records[i + 1]["token"] if i + 1 < len(cam_records) else ""
+        new_sample_data.extend(cam_records)
 
         for path, rgb in files:
             write_bytes_atomic(path, encode_png(rgb))

@@ -63,6 +63,8 @@ GRASS = np.array([70, 120, 55], dtype=np.float64)
 ROAD = np.array([85, 85, 90], dtype=np.float64)
 WHITE = np.array([235, 235, 235], dtype=np.float64)
 YELLOW = np.array([230, 190, 40], dtype=np.float64)
+#: ground colour of each class index (0 grass, 1 road, 2 white, 3 yellow) [4, 3]
+GROUND_COLOURS = np.stack([GRASS, ROAD, WHITE, YELLOW])
 
 
 #: ground texture: (cell size m, weight) of each value-noise octave, and the amplitude per ground class
@@ -276,9 +278,7 @@ class FrameRenderer:
                                                    (h, camera.width, 3))).astype(np.uint8)
         fog = self.ground_fog[None, :, None]
         #: colour of every ground pixel for each class (grass, road, white, yellow), fog applied: [4, G, 3]
-        self.palette = np.round(np.stack([GRASS, ROAD, WHITE, YELLOW])[:, None, :] * (1 - fog)
-                                + HAZE * fog).astype(np.uint8)
-        self.fog = self.ground_fog[:, None]
+        self.palette = np.round(GROUND_COLOURS[:, None, :] * (1 - fog) + HAZE * fog).astype(np.uint8)
         self.uv = centres
 
     def render(self, geometry: SceneGeometry, ego_pose: Sequence[float],
@@ -299,8 +299,9 @@ class FrameRenderer:
         rgb = self.background.copy()
         if self.texture:
             shade = 1.0 + TEXTURE_AMPLITUDE[cls] * self.texture_fade * ground_texture(xy)
-            base = np.stack([GRASS, ROAD, WHITE, YELLOW])[cls] * shade[:, None]
-            rgb[self.ground_mask] = np.round(np.clip(base * (1 - self.fog) + HAZE * self.fog, 0, 255)).astype(np.uint8)
+            base = GROUND_COLOURS[cls] * shade[:, None]
+            fog = self.ground_fog[:, None]
+            rgb[self.ground_mask] = np.round(np.clip(base * (1 - fog) + HAZE * fog, 0, 255)).astype(np.uint8)
         else:
             rgb[self.ground_mask] = self.palette[cls, np.arange(len(cls))]
 
