@@ -192,6 +192,69 @@ def markdown_aggregate(aggs: list[dict], header: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def default_val_within(gt_val):
+    """The embedded default ground truth when ``gt_val`` holds every one of its samples unchanged (a
+    larger world of the same seed starts with the default world's scenes), else None."""
+    import numpy as np
+
+    from vdrive_eval.io.groundtruth import default_groundtruth_path
+    from vdrive_eval.io.gt_load import load_groundtruth
+
+    default = load_groundtruth(default_groundtruth_path())
+    index = gt_val.index()
+    if len(default) == len(gt_val) or not all(str(t) in index for t in default.tokens):
+        return None
+    sub = gt_val.subset(np.array([index[str(t)] for t in default.tokens]))
+    same = (np.array_equal(sub.ego_future_valid, default.ego_future_valid)
+            and np.allclose(sub.ego_future, default.ego_future, atol=1e-4, equal_nan=True)
+            and np.array_equal(sub.agent_sample, default.agent_sample)
+            and np.allclose(sub.agent_future, default.agent_future, atol=1e-4, equal_nan=True))
+    return default if same else None
+
+
+#: the metrics of the paired comparison of the main config with the ego-status MLP
+PAIRED_METRICS = ("l2_avg_m", "collision_avg_pct")
+
+
+def paired_vs_mlp(scored: dict, main_name: str, seeds: list[int], gt, protocol: str) -> list[dict]:
+    """For every seed, the main config against the ego-status MLP of the same seed on the same val
+    samples (``vdrive-eval compare``'s computation: B - A with a 95 % interval from 1000 scene
+    resamples and a paired sign-flip permutation p-value over scenes, seed 0)."""
+    from vdrive_eval.io.predictions import predictions_from_dict
+    from vdrive_eval.openloop.compare import compare
+    from vdrive_eval.openloop.protocol import load_protocol
+
+    proto = load_protocol(protocol)
+    out = []
+    for seed in seeds:
+        a, b = scored.get(("ego-status MLP", seed)), scored.get((main_name, seed))
+        if a is None or b is None:
+            continue
+        res = compare(predictions_from_dict(a, "ego-status MLP"), predictions_from_dict(b, main_name), gt, proto,
+                      n_bootstrap=1000, n_permutations=1000, seed=0)
+        out.append({"seed": seed, "n_samples": res["n_samples_common"], "n_scenes": res["n_scenes"],
+                    **{k: {f: res["metrics"][k][f] for f in ("a", "b", "diff_b_minus_a", "ci_low", "ci_high",
+                                                              "p_value")} for k in PAIRED_METRICS}})
+    return out
+
+
+def markdown_paired(paired: list[dict], main_name: str) -> str:
+    """The paired comparisons as a markdown table (B = the main config, A = the ego-status MLP)."""
+    if not paired:
+        return ""
+    lines = [f"## {main_name} - ego-status MLP, paired by seed (95 % interval over scenes; p: sign-flip "
+             "permutation over scenes)", "",
+             "| seed | L2 avg B - A (m) | 95 % interval | p | Col avg B - A (%) | 95 % interval | p |",
+             "|---|---|---|---|---|---|---|"]
+    for p in paired:
+        cells = []
+        for k in PAIRED_METRICS:
+            m = p[k]
+            cells += [f"{m['diff_b_minus_a']:+.3f}", f"[{m['ci_low']:+.3f}, {m['ci_high']:+.3f}]", f"{m['p_value']:.3f}"]
+        lines.append(f"| {p['seed']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--work", required=True, type=Path, help="folder for the dataset (if generated) and the runs")
@@ -237,8 +300,17 @@ def main(argv: list[str] | None = None) -> int:
     gt_train = groundtruth_from_dict(build_groundtruth(data_dir, version, split="train", frame="ego"), "train")
 
     rows, summaries = [], {}
+    scored = {}  # (name, seed) -> predictions, for the paired comparisons below
+    default_gt = default_val_within(gt_val)
+    rows_default = []  # the same predictions scored on the default world's val samples only
 
     def score(name: str, preds: dict, seconds: float | None, seed: int | None) -> None:
+        scored[(name, seed)] = preds
+        if default_gt is not None:
+            keep = set(map(str, default_gt.tokens))
+            sub = dict(preds, predictions={t: p for t, p in preds["predictions"].items() if t in keep})
+            rows_default.append(_row(name, evaluate(predictions_from_dict(sub, name), default_gt,
+                                                    args.protocol).summary, seconds, seed))
         summary = evaluate(predictions_from_dict(preds, name), gt_val, args.protocol).summary
         summaries[f"{name} [seed {seed}]"] = summary
         rows.append(_row(name, summary, seconds, seed))
@@ -331,12 +403,22 @@ def main(argv: list[str] | None = None) -> int:
               f"L2 and collision averaged over the steps up to each horizon (protocol {args.protocol}); "
               f"config {args.config} (+ {', '.join(args.extra_configs) or 'no other config'}); trained on {device} "
               f"on the train split ({n_train} samples); seeds {', '.join(map(str, args.seeds))}. Cells: mean ± sd "
-              "over the seeds listed (sample sd), the ablation variants of the first "
-              f"{args.variant_seeds} seed(s) only except {', '.join(args.seeded_axes) or 'none'}. 'train s' is the "
+              "over the seeds listed (sample sd)"
+              + (f", the ablation variants of the first {args.variant_seeds} seed(s) only except "
+                 f"{', '.join(args.seeded_axes) or 'none'}" if args.variants == "all" else "; no ablation variants")
+              + ". 'train s' is the "
               "wall time of the run (variants: only their changed stages) on a shared 2-core machine, so "
               "a loose guide.")
     aggs = aggregate(rows)
-    text = markdown_aggregate(aggs, header) + "\n" + markdown(rows, "## Every seed")
+    paired = paired_vs_mlp(scored, main_name, args.seeds, gt_val, args.protocol)
+    aggs_default = aggregate(rows_default) if rows_default else []
+    text = (markdown_aggregate(aggs, header) + "\n" + markdown_paired(paired, main_name) + "\n"
+            + (markdown_aggregate(aggs_default, "## The same predictions on the default world's val samples\n\n"
+                                  f"The {len(default_gt)} val samples of the default camera world "
+                                  "(`vdrive-eval synth --scenes 32 --seed 0 --camera`), which this world "
+                                  "contains unchanged, scored on the embedded ground truth.") + "\n"
+               if aggs_default else "")
+            + markdown(rows, "## Every seed"))
     print(text)
     if resumed:
         print(f"(resumed without training, reported with their stored time: {', '.join(resumed)})")
@@ -344,7 +426,8 @@ def main(argv: list[str] | None = None) -> int:
     write_json_atomic(args.out.with_suffix(".json"), {"rows": rows, "aggregate": [
         {k: v for k, v in a.items() if k != "runs"} for a in aggs], "summaries": summaries,
         "config": base_cfg, "extra_configs": args.extra_configs, "seeds": args.seeds, "data": str(data_dir),
-        "train_samples": n_train, "resumed": resumed})
+        "train_samples": n_train, "resumed": resumed, "paired_vs_ego_mlp": paired,
+        "aggregate_default_val": [{k: v for k, v in a.items() if k != "runs"} for a in aggs_default]})
     return 0
 
 

@@ -17,6 +17,7 @@ from tests.conftest import REPO
 
 REPORT = REPO / "reports" / "model" / "README.md"
 STORED = REPO / "reports" / "model" / "model_vs_baselines.json"
+WORLD128 = STORED.with_name("world128.json")  # the 128-scene world (benchmarks/model_vs_baselines.py --data)
 
 
 def _rows(block: str = "model-results") -> list[list[str]]:
@@ -29,9 +30,9 @@ def _rows(block: str = "model-results") -> list[list[str]]:
     return rows
 
 
-def _aggregate(stored=STORED) -> dict[str, dict]:
+def _aggregate(stored=STORED, key: str = "aggregate") -> dict[str, dict]:
     doc = json.loads(stored.read_text(encoding="utf-8"))
-    return {a["method"]: a for a in doc["aggregate"]}
+    return {a["method"]: a for a in doc[key]}
 
 
 def _numbers(cell: str) -> list[float]:
@@ -44,14 +45,16 @@ def test_the_table_has_the_rows_it_should():
     assert set(names) <= set(_aggregate()), set(names) - set(_aggregate())
 
 
-#: (marked block of the report, the benchmark output it quotes)
-BLOCKS = (("model-results", STORED), ("model-results-64", STORED.with_name("larger_world.json")))
+#: (marked block of the report, the benchmark output it quotes, the output's key)
+BLOCKS = (("model-results", STORED, "aggregate"), ("model-results-64", STORED.with_name("larger_world.json"), "aggregate"),
+          ("model-results-128", WORLD128, "aggregate"),
+          ("model-results-128-default-val", WORLD128, "aggregate_default_val"))
 
 
-@pytest.mark.parametrize(("row", "stored"), [(r, f) for b, f in BLOCKS for r in _rows(b)],
-                         ids=lambda v: re.sub(r"[*`]", "", v[0]) if isinstance(v, list) else v.name)
-def test_each_row_quotes_the_stored_values(row, stored):
-    agg = _aggregate(stored)[re.sub(r"[*`]", "", row[0])]
+@pytest.mark.parametrize(("row", "stored", "key"), [(r, f, k) for b, f, k in BLOCKS for r in _rows(b)],
+                         ids=lambda v: re.sub(r"[*`]", "", v[0]) if isinstance(v, list) else str(v).split("/")[-1])
+def test_each_row_quotes_the_stored_values(row, stored, key):
+    agg = _aggregate(stored, key)[re.sub(r"[*`]", "", row[0])]
     for (mean_cell, seeds_cell), key in (((row[1], row[2]), "l2_avg_m"), ((row[3], row[4]), "collision_avg_pct")):
         stat = agg[key]
         shown = _numbers(mean_cell)
@@ -65,10 +68,12 @@ def test_each_row_quotes_the_stored_values(row, stored):
 
 
 def test_the_readme_quotes_only_stored_mean_and_sd_pairs():
-    """Every "mean ± sd" the README's model section quotes is one of the stored aggregates."""
+    """Every "mean ± sd" the README's model section quotes is one of the stored aggregates (the default
+    world's benchmark or the 128-scene world's)."""
     text = (REPO / "README.md").read_text(encoding="utf-8")
     section = text[text.index("## The VDRive model"):text.index("## Explorer")]
-    pairs = {(round(s["mean"], 3), round(s["sd"], 3)) for a in _aggregate().values()
+    aggregates = [*_aggregate().values(), *_aggregate(WORLD128).values()]
+    pairs = {(round(s["mean"], 3), round(s["sd"], 3)) for a in aggregates
              for key, s in a.items() if isinstance(s, dict) and s.get("sd") is not None}
     quoted = [(float(m), float(s)) for m, s in re.findall(r"(\d+\.\d+) ± (\d+\.\d+)", section)]
     assert quoted, "the model section quotes no mean ± sd"
@@ -111,3 +116,46 @@ def test_small_temporal_ablation_rows_score_as_quoted():
     for _, path, l2, col in rows:
         metrics = evaluate(load_predictions(REPO / path.strip("`")), gt, "vdrive").summary["metrics"]
         assert f"{metrics['l2_avg_m']:.3f}" == l2 and f"{metrics['collision_avg_pct']:.3f}" == col, path
+
+
+def test_collision_gap_is_the_paired_comparison_of_the_stored_files():
+    """The ``collision-gap`` block quotes ``vdrive-eval compare`` of the two stored prediction files."""
+    from vdrive_eval.io.gt_load import load_groundtruth
+    from vdrive_eval.io.groundtruth import default_groundtruth_path
+    from vdrive_eval.io.predictions import load_predictions
+    from vdrive_eval.openloop.compare import compare
+    from vdrive_eval.openloop.protocol import load_protocol
+
+    text = REPORT.read_text(encoding="utf-8")
+    block = text[text.index("<!-- collision-gap:begin -->"):text.index("<!-- collision-gap:end -->")]
+    files = re.findall(r"predictions/\w+\.json", block)
+    assert files == ["predictions/ego_mlp.json", "predictions/vdrive_small.json"]
+    gt = load_groundtruth(default_groundtruth_path())
+    res = compare(load_predictions(REPO / files[0]), load_predictions(REPO / files[1]), gt, load_protocol("vdrive"),
+                  n_bootstrap=1000, n_permutations=1000, seed=0)
+    assert f"({res['n_samples_common']} samples, {res['n_scenes']} scenes)" in block
+    for key, prose in (("collision_avg_pct", r"collision avg B - A ([^\n]*?\))"), ("l2_avg_m", r"L2 avg ([^\n]*?\))")):
+        m = res["metrics"][key]
+        quoted = re.search(prose, " ".join(block.split()))
+        assert quoted, key
+        numbers = [float(x) for x in re.findall(r"[-+]?\d+\.\d+", quoted.group(1))]
+        assert numbers == [round(m["diff_b_minus_a"], 3), round(m["ci_low"], 3), round(m["ci_high"], 3),
+                           round(m["p_value"], 3)], (key, numbers)
+
+
+def test_the_paired_table_of_the_larger_world_is_the_stored_comparison():
+    """The ``model-paired-128`` block is what ``benchmarks/model_vs_baselines.py`` renders from the
+    stored ``paired_vs_ego_mlp`` (every seed, both metrics, to the printed digits)."""
+    from tests.conftest import load_script
+
+    bench = load_script(REPO / "benchmarks" / "model_vs_baselines.py")
+    doc = json.loads(WORLD128.read_text(encoding="utf-8"))
+    assert [p["seed"] for p in doc["paired_vs_ego_mlp"]] == [0, 1, 2]
+    assert all(p["n_scenes"] == 32 for p in doc["paired_vs_ego_mlp"])
+    rendered = [line for line in bench.markdown_paired(doc["paired_vs_ego_mlp"], "VDRive (small)").splitlines()
+                if line.startswith("| ")]
+    text = REPORT.read_text(encoding="utf-8")
+    block = text[text.index("<!-- model-paired-128:begin -->"):text.index("<!-- model-paired-128:end -->")]
+    assert [line for line in block.splitlines() if line.startswith("| ")] == rendered
+    md_lines = (REPO / "reports" / "model" / "world128.md").read_text(encoding="utf-8").splitlines()
+    assert all(line in md_lines for line in rendered)
