@@ -192,15 +192,12 @@ def markdown_aggregate(aggs: list[dict], header: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def default_val_within(gt_val):
-    """The embedded default ground truth when ``gt_val`` holds every one of its samples unchanged (a
-    larger world of the same seed starts with the default world's scenes), else None."""
+def default_val_within(gt_val, default):
+    """``default`` (the embedded default ground truth) when ``gt_val`` holds every one of its samples
+    unchanged and more (a larger world of the same seed starts with the default world's scenes), else
+    None."""
     import numpy as np
 
-    from vdrive_eval.io.groundtruth import default_groundtruth_path
-    from vdrive_eval.io.gt_load import load_groundtruth
-
-    default = load_groundtruth(default_groundtruth_path())
     index = gt_val.index()
     if len(default) == len(gt_val) or not all(str(t) in index for t in default.tokens):
         return None
@@ -299,16 +296,20 @@ def main(argv: list[str] | None = None) -> int:
     gt_val = groundtruth_from_dict(build_groundtruth(data_dir, version, split="val", frame="ego"), "val")
     gt_train = groundtruth_from_dict(build_groundtruth(data_dir, version, split="train", frame="ego"), "train")
 
+    from vdrive_eval.io.groundtruth import default_groundtruth_path
+    from vdrive_eval.io.gt_load import load_groundtruth
+
+    default = load_groundtruth(default_groundtruth_path())
     rows, summaries = [], {}
     scored = {}  # (name, seed) -> predictions, for the paired comparisons below
-    default_gt = default_val_within(gt_val)
+    default_gt = default_val_within(gt_val, default)
+    default_tokens = set() if default_gt is None else set(map(str, default_gt.tokens))
     rows_default = []  # the same predictions scored on the default world's val samples only
 
     def score(name: str, preds: dict, seconds: float | None, seed: int | None) -> None:
         scored[(name, seed)] = preds
         if default_gt is not None:
-            keep = set(map(str, default_gt.tokens))
-            sub = dict(preds, predictions={t: p for t, p in preds["predictions"].items() if t in keep})
+            sub = dict(preds, predictions={t: p for t, p in preds["predictions"].items() if t in default_tokens})
             rows_default.append(_row(name, evaluate(predictions_from_dict(sub, name), default_gt,
                                                     args.protocol).summary, seconds, seed))
         summary = evaluate(predictions_from_dict(preds, name), gt_val, args.protocol).summary
@@ -355,12 +356,10 @@ def main(argv: list[str] | None = None) -> int:
         write_json_atomic(path, preds, indent=None)
         return str(Path("..") / path.relative_to(REPO)) if path.is_relative_to(REPO) else str(path)
 
-    from vdrive_eval.io.groundtruth import default_groundtruth_path
-    from vdrive_eval.io.gt_load import load_groundtruth
     from vdrive_eval.io.nuscenes import write_groundtruth
 
     gt_path = None  # the embedded default ground truth, when the data are the default world
-    if sorted(map(str, load_groundtruth(default_groundtruth_path()).tokens)) != sorted(map(str, gt_val.tokens)):
+    if sorted(map(str, default.tokens)) != sorted(map(str, gt_val.tokens)):
         gt_path = args.predictions_dir / "groundtruth_val.json"
         write_groundtruth(build_groundtruth(data_dir, version, split="val", frame="ego"), gt_path)
     base_cfg = pipeline.load_config(args.config)

@@ -101,7 +101,7 @@ def test_a_larger_world_of_the_same_seed_holds_the_default_val_samples(bench, tm
     default = load_groundtruth(default_groundtruth_path())
     larger = val_of(36, 0)
     assert len(set(larger.scenes)) == 9 and len(larger) > len(default)
-    got = bench.default_val_within(larger)
+    got = bench.default_val_within(larger, default)
     assert got is not None and list(got.tokens) == list(default.tokens)
-    assert bench.default_val_within(default) is None
-    assert bench.default_val_within(val_of(36, 1)) is None
+    assert bench.default_val_within(default, default) is None
+    assert bench.default_val_within(val_of(36, 1), default) is None

@@ -6,7 +6,7 @@ a CNN on the keyframe and its sweep stacked reads no more speed than a constant)
 the model the geometric prior every visual-odometry front end uses: with the camera's calibration
 known (the dataset's ``calibrated_sensor``), a forward displacement ``d`` of the ego maps the ground
 seen in the sweep onto the ground seen in the keyframe. For K candidate displacements the keyframe
-and the sweep are both resampled on one ground grid in the ego frame (ahead 3-16 m, +-5 m across),
+and the sweep are both resampled on one ground grid in the ego frame (ahead 3-9 m, +-5 m across),
 the keyframe at ``(x - d, y)`` and the sweep at ``(x, y)``, and compared (mean absolute colour
 difference over the points both images see). The K costs form the *motion cost curve*; its minimum
 (refined by a parabola through its neighbours) divided by the sweep's offset is the speed estimate.
