@@ -15,6 +15,7 @@ from vdrive_eval.synth.camera import (
     _bicycle,
     decode_png,
     encode_png,
+    find_camera_version,
     load_camera_index,
     load_camera_scene,
     load_camera_world,
@@ -195,3 +196,19 @@ def test_missing_dataset_and_index_raise_input_error(tmp_path):
         render_camera(tmp_path, "nope")
     with pytest.raises(InputError, match="synth --camera"):
         load_camera_index(tmp_path, "nope")
+
+
+def test_find_camera_version_names_the_folder_or_says_why_not(world, tmp_path):
+    root, _ = world
+    assert find_camera_version(root) == VERSION
+    missing = tmp_path / "absent"
+    with pytest.raises(InputError, match="dataset folder not found") as e:
+        find_camera_version(missing)
+    assert str(missing) in str(e.value)
+    with pytest.raises(InputError, match=r"no camera world here \(no \*/vdrive_camera.json\)"):
+        find_camera_version(tmp_path)
+    for v in ("v1.0-a", "v1.0-b"):
+        (tmp_path / v).mkdir()
+        (tmp_path / v / "vdrive_camera.json").write_text("{}")
+    with pytest.raises(InputError, match=r"several camera worlds \(v1.0-a, v1.0-b\); choose one"):
+        find_camera_version(tmp_path, several="choose one with --version")

@@ -6,8 +6,6 @@ from pathlib import Path
 
 import click
 
-from vdrive_eval.errors import input_error
-
 
 @click.group("rewards")
 def rewards() -> None:
@@ -21,20 +19,6 @@ def rewards() -> None:
       vdrive-eval synth --out synth_cam --scenes 10 --camera
       vdrive-eval rewards build --data synth_cam --out rewards
     """
-
-
-def find_camera_version(dataroot: Path) -> str:
-    """The single version folder of ``dataroot`` that holds a camera world."""
-    from vdrive_eval.synth.camera import INDEX_NAME  # noqa: PLC0415
-
-    if not dataroot.is_dir():
-        raise input_error("dataset folder not found", dataroot)
-    found = sorted(p.parent.name for p in dataroot.glob(f"*/{INDEX_NAME}"))
-    if not found:
-        raise input_error("no camera world here; write one with `vdrive-eval synth --camera`", dataroot)
-    if len(found) > 1:
-        raise input_error(f"several camera worlds ({', '.join(found)}); choose one with --version", dataroot)
-    return found[0]
 
 
 @rewards.command("build")
@@ -77,11 +61,11 @@ def build(dataroot, version, out, split, annotated, risky, vla_pairs, cvqvae_pat
         write_reward_dataset,
     )
     from vdrive_eval.model.rewards import RewardConfig  # noqa: PLC0415
-    from vdrive_eval.synth.camera import load_camera_world  # noqa: PLC0415
+    from vdrive_eval.synth.camera import find_camera_version, load_camera_world  # noqa: PLC0415
 
     from vdrive_eval.io.files import check_outputs  # noqa: PLC0415
 
-    version = version or find_camera_version(dataroot)
+    version = version or find_camera_version(dataroot, several="choose one with --version")
     stem = out.with_suffix("") if out.suffix == ".npz" else out
     check_outputs({"--out (.npz)": stem.with_name(stem.name + ".npz"), "--out (.json)": stem.with_name(stem.name + ".json")},
                   [("--data", dataroot / version), ("--vla-pairs", vla_pairs), ("--cvqvae", cvqvae_path)])

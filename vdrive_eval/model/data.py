@@ -205,19 +205,6 @@ def reward_fn_for(data: ModelData) -> RewardFn:
     return data.extras.get("reward_fn", proxy_reward)
 
 
-def _find_version(root: Path) -> str:
-    from vdrive_eval.errors import input_error
-    from vdrive_eval.synth.camera import INDEX_NAME
-
-    found = sorted(p.parent.name for p in root.glob(f"*/{INDEX_NAME}"))
-    if not found:
-        raise input_error("no camera world here (no */vdrive_camera.json); write one with "
-                          "`vdrive-eval synth --camera`", root)
-    if len(found) > 1:
-        raise input_error(f"holds several camera worlds ({', '.join(found)}); keep one version per folder", root)
-    return found[0]
-
-
 def load_model_data(data_dir: str, split: str) -> ModelData:
     """One split of a dataset folder written by ``vdrive-eval synth --camera`` (scenes whose split is
     ``split``; ``all`` takes every scene), read with :func:`vdrive_eval.synth.camera.load_camera_world`.
@@ -246,12 +233,10 @@ def load_model_data(data_dir: str, split: str) -> ModelData:
         except (IndexError, ValueError):
             raise input_error(f"--data {text!r}: expected random:N or random:N:SEED") from None
         return random_model_data(n, seed=seed + (0 if split == "train" else 1))
-    from vdrive_eval.synth.camera import load_camera_world
+    from vdrive_eval.synth.camera import find_camera_version, load_camera_world
 
     root = Path(data_dir)
-    if not root.is_dir():
-        raise input_error("dataset folder not found", root)
-    version = _find_version(root)
+    version = find_camera_version(root)
     world = load_camera_world(root, version, images=False)
     a = world.arrays
     rows = np.arange(len(world)) if split == "all" else np.flatnonzero(a["split"] == split)

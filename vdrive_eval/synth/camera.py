@@ -637,6 +637,22 @@ def _write_tables(folder: Path, data: _Dataset, cam: PinholeCamera, sensor_token
 # reading it back
 
 
+def find_camera_version(dataroot: str | os.PathLike, several: str = "keep one version per folder") -> str:
+    """The single version folder of ``dataroot`` that holds a camera world (``*/vdrive_camera.json``);
+    a readable error naming ``dataroot`` when it is missing, holds none, or holds several (``several``:
+    what to do about it)."""
+    root = Path(dataroot)
+    if not root.is_dir():
+        raise input_error("dataset folder not found", root)
+    found = sorted(p.parent.name for p in root.glob(f"*/{INDEX_NAME}"))
+    if not found:
+        raise input_error(f"no camera world here (no */{INDEX_NAME}); write one with `vdrive-eval synth --camera`",
+                          root)
+    if len(found) > 1:
+        raise input_error(f"holds several camera worlds ({', '.join(found)}); {several}", root)
+    return found[0]
+
+
 def load_camera_index(dataroot: str | os.PathLike, version: str) -> dict[str, Any]:
     """The validated ``vdrive_camera.json`` of ``dataroot/version``."""
     path = Path(dataroot) / version / INDEX_NAME

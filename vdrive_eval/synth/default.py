@@ -50,8 +50,9 @@ def camera_world(data_dir: str | os.PathLike | None, work: str | os.PathLike) ->
         if not (data_dir / DEFAULT_VERSION / "vdrive_camera.json").exists():
             write_default_dataset(data_dir)
             render_camera(data_dir, DEFAULT_VERSION)
-    version = next(p.parent.name for p in Path(data_dir).glob("*/vdrive_camera.json"))
-    return Path(data_dir), version
+    from vdrive_eval.synth.camera import find_camera_version  # noqa: PLC0415
+
+    return Path(data_dir), find_camera_version(data_dir)
 
 
 def default_groundtruth(dataroot: str | os.PathLike | None = None) -> dict[str, Any]:
