@@ -163,4 +163,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from vdrive_eval.errors import run_main
+
+    raise SystemExit(run_main(main))

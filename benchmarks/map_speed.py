@@ -101,4 +101,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from vdrive_eval.errors import run_main
+
+    raise SystemExit(run_main(main))

@@ -31,3 +31,18 @@ def input_error(message: str, file: object = None, record: object = None, field:
     """Build an :class:`InputError` whose message starts with the location of the problem."""
     prefix = where(file, record, field)
     return InputError(f"{prefix}: {message}" if prefix else message)
+
+
+def run_main(main, argv: list[str] | None = None) -> int:
+    """Run a script's ``main(argv)`` as the CLI runs a command: an :class:`InputError` becomes
+    ``Error: ...`` on stderr and exit status 2 (no traceback); otherwise ``main``'s return value
+    (``None`` counts as 0). For the scripts under ``benchmarks/``:
+    ``raise SystemExit(run_main(main))``."""
+    import sys
+
+    try:
+        code = main(argv) if argv is not None else main()
+    except InputError as exc:
+        print(f"Error: {exc}", file=sys.stderr)
+        return 2
+    return 0 if code is None else int(code)
