@@ -101,8 +101,8 @@ COL_TITLES = ["L2 1s (m)", "L2 2s (m)", "L2 3s (m)", "L2 avg (m)", "Col 1s (%)",
               "Col avg (%)"]
 
 
-def inputs_mlp(train, val, seed: int, epochs: int = 3000, hidden: int = 64) -> "np.ndarray":
-    """Trajectories [N_val, T, 2] of an image-free MLP on VDRive's own non-image inputs: the
+def inputs_mlp(train, evals: list, seed: int, epochs: int = 3000, hidden: int = 64) -> "list[np.ndarray]":
+    """Trajectories [N, T, 2] for each dataset of ``evals`` of one image-free MLP on VDRive's own non-image inputs: the
     ego-status token's (speed, acceleration, yaw rate; from the camera world's current speed and the
     previous sample), the previous action and command and the has-previous flag. Two tanh layers,
     full-batch Adam, MSE; the reference for "the same information as the model without the camera"."""
@@ -132,9 +132,57 @@ def inputs_mlp(train, val, seed: int, epochs: int = 3000, hidden: int = 64) -> "
         loss.backward()
         opt.step()
     with torch.no_grad():
-        out = net((torch.as_tensor(feats(val)) - mu) / sd) * ysd
+        outs = [(net((torch.as_tensor(feats(d)) - mu) / sd) * ysd).numpy().astype(np.float64).reshape(len(d), -1, 2)
+                for d in evals]
     torch.set_num_threads(threads)
-    return out.numpy().astype(np.float64).reshape(len(val), -1, 2)
+    return outs
+
+
+def trajectory_predictions(traj, tokens, method: str) -> dict:
+    """A canonical predictions dict (frame ego) of trajectories ``traj`` [N, T, 2] for ``tokens``."""
+    from vdrive_eval.io.formats import PRED_FORMAT, PRED_VERSION
+
+    return {"format": PRED_FORMAT, "version": PRED_VERSION, "method": method, "frame": "ego",
+            "predictions": {str(tok): {"trajectory": [[round(float(a), 4), round(float(b), 4)] for a, b in traj[i]]}
+                            for i, tok in enumerate(tokens)}}
+
+
+def world_identity(data_dir: Path, version: str, split_gt: dict) -> dict:
+    """What a synthetic world is, so that a report names it without the folder it lay in: the synth
+    seed and val fraction from its sidecar, its scene count, the camera sweep (``vdrive_camera.json``,
+    None without a camera), the samples per split of ``split_gt``, and the ``vdrive-eval synth`` command
+    that writes it. The sidecar does not record the scene-length range (the command gives the
+    default), so the sample counts are what tells a world of other lengths apart."""
+    from vdrive_eval.io.files import read_json
+    from vdrive_eval.synth.camera import SWEEP_S
+    from vdrive_eval.synth.sidecar import SIDECAR_NAME
+
+    doc = read_json(Path(data_dir) / version / SIDECAR_NAME)
+    camera_file = Path(data_dir) / version / "vdrive_camera.json"
+    sweep = read_json(camera_file).get("sweep_s") if camera_file.exists() else None
+    n, frac = len(doc["scenes"]), doc["val_fraction"]
+    command = (f"vdrive-eval synth --scenes {n} --seed {doc['seed']}" + ("" if frac == 0.25 else f" --val-fraction {frac:g}")
+               + ("" if sweep is None else " --camera" + ("" if abs(sweep - SWEEP_S) < 1e-9 else f" --camera-sweep-s {sweep:g}")))
+    return {"synth_seed": doc["seed"], "val_fraction": frac, "scenes": n, "version": version, "camera_sweep_s": sweep,
+            "samples": {split: len(gt) for split, gt in split_gt.items()}, "synth_command": command}
+
+
+def check_held_out(train_dir: Path, train_version: str, test_dir: Path, test_version: str, gt_train, gt_test) -> None:
+    """InputError unless the test world is other scenes than the training world: another synth seed
+    (a world of the same seed starts with the same scenes) and no sample token in common."""
+    from vdrive_eval.errors import input_error
+    from vdrive_eval.synth.sidecar import load_world
+
+    seed_train = load_world(train_dir, train_version).seed
+    seed_test = load_world(test_dir, test_version).seed
+    if seed_train == seed_test:
+        raise input_error(f"has synth seed {seed_test}, the seed of the training world {train_dir}; a world of "
+                          "the same seed starts with the same scenes, so it is not held out (use another --seed)",
+                          test_dir, field="--test-data")
+    common = set(map(str, gt_train.tokens)) & set(map(str, gt_test.tokens))
+    if common:
+        raise input_error(f"shares {len(common)} sample tokens with the training split of {train_dir} "
+                          f"(e.g. {sorted(common)[0]})", test_dir, field="--test-data")
 
 
 def _row(name: str, summary: dict, seconds: float | None, seed: int | None = None) -> dict:
@@ -274,6 +322,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=REPO / "reports" / "model" / "model_vs_baselines.md")
     ap.add_argument("--predictions-dir", type=Path, default=REPO / "reports" / "model-inputs",
                     help="where the val predictions of every VDRive row and the ground truth go")
+    ap.add_argument("--test-data", type=Path, default=None,
+                    help="a held-out camera world of other scenes (another synth seed, e.g. `vdrive-eval synth "
+                         "--scenes 128 --seed 1 --val-fraction 1 --camera`): every row also predicts its "
+                         "--test-split and is scored there (a third split: the head settings were chosen on val)")
+    ap.add_argument("--test-split", default="val", help="split of --test-data to score [default: val]")
     args = ap.parse_args(argv)
 
     import json
@@ -295,6 +348,12 @@ def main(argv: list[str] | None = None) -> int:
     data_dir, version = camera_world(args.data, args.work)
     gt_val = groundtruth_from_dict(build_groundtruth(data_dir, version, split="val", frame="ego"), "val")
     gt_train = groundtruth_from_dict(build_groundtruth(data_dir, version, split="train", frame="ego"), "train")
+    gt_test = test_data = test_dir = None
+    if args.test_data is not None:
+        test_dir, test_version = camera_world(args.test_data, args.work)
+        gt_test = groundtruth_from_dict(build_groundtruth(test_dir, test_version, split=args.test_split, frame="ego"),
+                                        args.test_split)
+        check_held_out(data_dir, version, test_dir, test_version, gt_train, gt_test)
 
     from vdrive_eval.io.groundtruth import default_groundtruth_path
     from vdrive_eval.io.gt_load import load_groundtruth
@@ -305,36 +364,45 @@ def main(argv: list[str] | None = None) -> int:
     default_gt = default_val_within(gt_val, default)
     default_tokens = set() if default_gt is None else set(map(str, default_gt.tokens))
     rows_default = []  # the same predictions scored on the default world's val samples only
+    rows_test, scored_test = [], {}  # on the held-out test world (--test-data)
 
-    def score(name: str, preds: dict, seconds: float | None, seed: int | None) -> None:
+    def score(name: str, preds: dict, seconds: float | None, seed: int | None, test: dict | None = None) -> None:
         scored[(name, seed)] = preds
         if default_gt is not None:
             sub = dict(preds, predictions={t: p for t, p in preds["predictions"].items() if t in default_tokens})
             rows_default.append(_row(name, evaluate(predictions_from_dict(sub, name), default_gt,
                                                     args.protocol).summary, seconds, seed))
+        if gt_test is not None:
+            if test is None:
+                raise RuntimeError(f"{name}: no test-world predictions")  # every row below passes them
+            scored_test[(name, seed)] = test
+            rows_test.append(_row(name, evaluate(predictions_from_dict(test, name), gt_test, args.protocol).summary,
+                                  seconds, seed))
         summary = evaluate(predictions_from_dict(preds, name), gt_val, args.protocol).summary
         summaries[f"{name} [seed {seed}]"] = summary
         rows.append(_row(name, summary, seconds, seed))
         print(markdown(rows[-1:], f"## {name}").splitlines()[-1], flush=True)
 
-    score("constant velocity", baselines.constant_velocity(gt_val), None, None)
+    score("constant velocity", baselines.constant_velocity(gt_val), None, None,
+          None if gt_test is None else baselines.constant_velocity(gt_test))
     for seed in args.seeds:
         t = time.perf_counter()
         mlp = baselines.EgoStatusMLP(seed=seed).fit(gt_train)
-        score("ego-status MLP", mlp.predict(gt_val), time.perf_counter() - t, seed)
+        score("ego-status MLP", mlp.predict(gt_val), time.perf_counter() - t, seed,
+              None if gt_test is None else mlp.predict(gt_test))
 
     train_data = load_model_data(data_dir, "train")
     val_data = load_model_data(data_dir, "val")
+    if test_dir is not None:
+        test_data = load_model_data(test_dir, args.test_split)
     resumed = []  # runs resumed entirely from --work (their time is the stored one)
-    from vdrive_eval.io.formats import PRED_FORMAT, PRED_VERSION
 
     for seed in args.seeds:
         t = time.perf_counter()
-        traj = inputs_mlp(train_data, val_data, seed)
-        preds = {"format": PRED_FORMAT, "version": PRED_VERSION, "method": "inputs MLP", "frame": "ego",
-                 "predictions": {tok: {"trajectory": [[round(float(a), 4), round(float(b), 4)] for a, b in traj[i]]}
-                                 for i, tok in enumerate(val_data.tokens)}}
-        score("MLP on VDRive's non-image inputs (reference)", preds, time.perf_counter() - t, seed)
+        name = "MLP on VDRive's non-image inputs (reference)"
+        trajs = inputs_mlp(train_data, [val_data] + ([] if test_data is None else [test_data]), seed)
+        score(name, trajectory_predictions(trajs[0], val_data.tokens, "inputs MLP"), time.perf_counter() - t, seed,
+              None if test_data is None else trajectory_predictions(trajs[1], test_data.tokens, "inputs MLP"))
 
     def train_run(cfg: dict, run_dir: Path, reuse_from: Path | None = None) -> float | None:
         t = time.perf_counter()
@@ -346,6 +414,11 @@ def main(argv: list[str] | None = None) -> int:
         seconds = time.perf_counter() - t
         write_json_atomic(stamp, {"seconds": seconds, "note": "wall time of the stages trained by this run"})
         return seconds
+
+    def predict(run_dir: Path) -> tuple[dict, dict | None]:
+        """The run's val predictions and (with --test-data) its test-world predictions."""
+        return (pipeline.predictions_file(run_dir, val_data, args.device),
+                None if test_data is None else pipeline.predictions_file(run_dir, test_data, args.device))
 
     args.predictions_dir.mkdir(parents=True, exist_ok=True)
     reports = REPO / "reports"
@@ -369,15 +442,16 @@ def main(argv: list[str] | None = None) -> int:
         main_cfg = pipeline.load_config(args.config, {"seed": seed})
         main_dir = args.work / f"run_{main_cfg['name']}_seed{seed}"
         secs = train_run(main_cfg, main_dir)
-        preds = pipeline.predictions_file(main_dir, val_data, args.device)
-        score(main_name, preds, secs, seed)
+        preds, test_preds = predict(main_dir)
+        score(main_name, preds, secs, seed, test_preds)
         if k == 0:
             main_file = keep(preds, main_name)
         for extra in (args.extra_configs if args.extra_seeds is None or k < args.extra_seeds else []):
             cfg = pipeline.load_config(extra, {"seed": seed})
             run_dir = args.work / f"run_{cfg['name']}_seed{seed}"
             secs = train_run(cfg, run_dir)
-            score(f"VDRive ({cfg['name']})", pipeline.predictions_file(run_dir, val_data, args.device), secs, seed)
+            preds, test_preds = predict(run_dir)
+            score(f"VDRive ({cfg['name']})", preds, secs, seed, test_preds)
         if args.variants != "all":
             continue
         for i, (axis, main_label, name, overrides) in enumerate(variants(main_cfg)):
@@ -388,8 +462,8 @@ def main(argv: list[str] | None = None) -> int:
             cfg = pipeline.load_config(args.config, {**overrides, "seed": seed})
             run_dir = args.work / f"variant_{i}_seed{seed}"
             secs = train_run(cfg, run_dir, reuse_from=main_dir)
-            preds = pipeline.predictions_file(run_dir, val_data, args.device)
-            score(f"VDRive, {name}", preds, secs, seed)
+            preds, test_preds = predict(run_dir)
+            score(f"VDRive, {name}", preds, secs, seed, test_preds)
             if k == 0:
                 spec_rows.append((axis, main_label, name, keep(preds, f"VDRive, {name}")))
     if args.variants == "all":
@@ -398,7 +472,9 @@ def main(argv: list[str] | None = None) -> int:
         write_text_atomic(reports / "model_ablation.toml", ablation_spec(main_file, spec_rows, args.protocol, gt_rel))
     device = "cuda" if (args.device == "cuda" or (args.device == "auto" and torch.cuda.is_available())) else "cpu"
     n_train = len(train_data)
-    header = (f"# VDRive vs baselines on {data_dir} (val, {len(gt_val)} samples), protocol {args.protocol}\n\n"
+    world = world_identity(data_dir, version, {"train": gt_train, "val": gt_val})
+    header = (f"# VDRive vs baselines on a camera world of {world['scenes']} scenes (`{world['synth_command']}`; "
+              f"val, {len(gt_val)} samples), protocol {args.protocol}\n\n"
               f"L2 and collision averaged over the steps up to each horizon (protocol {args.protocol}); "
               f"config {args.config} (+ {', '.join(args.extra_configs) or 'no other config'}); trained on {device} "
               f"on the train split ({n_train} samples); seeds {', '.join(map(str, args.seeds))}. Cells: mean ± sd "
@@ -411,12 +487,22 @@ def main(argv: list[str] | None = None) -> int:
     aggs = aggregate(rows)
     paired = paired_vs_mlp(scored, main_name, args.seeds, gt_val, args.protocol)
     aggs_default = aggregate(rows_default) if rows_default else []
+    test_world, aggs_test, paired_test = None, [], []
+    if gt_test is not None:
+        test_world = dict(world_identity(test_dir, test_version, {args.test_split: gt_test}), split=args.test_split)
+        aggs_test = aggregate(rows_test)
+        paired_test = paired_vs_mlp(scored_test, main_name, args.seeds, gt_test, args.protocol)
     text = (markdown_aggregate(aggs, header) + "\n" + markdown_paired(paired, main_name) + "\n"
             + (markdown_aggregate(aggs_default, "## The same predictions on the default world's val samples\n\n"
                                   f"The {len(default_gt)} val samples of the default camera world "
                                   "(`vdrive-eval synth --scenes 32 --seed 0 --camera`), which this world "
                                   "contains unchanged, scored on the embedded ground truth.") + "\n"
                if aggs_default else "")
+            + (markdown_aggregate(aggs_test, "## The same models on a held-out test world\n\n"
+                                  f"Split {args.test_split} of a world of other scenes "
+                                  f"(`{test_world['synth_command']}`: {test_world['scenes']} scenes, "
+                                  f"{len(gt_test)} samples), never used for training or for choosing settings.")
+               + "\n" + markdown_paired(paired_test, main_name) + "\n" if test_world is not None else "")
             + markdown(rows, "## Every seed"))
     print(text)
     if resumed:
@@ -424,11 +510,16 @@ def main(argv: list[str] | None = None) -> int:
     write_text_atomic(args.out, text)
     write_json_atomic(args.out.with_suffix(".json"), {"rows": rows, "aggregate": [
         {k: v for k, v in a.items() if k != "runs"} for a in aggs], "summaries": summaries,
-        "config": base_cfg, "extra_configs": args.extra_configs, "seeds": args.seeds, "data": str(data_dir),
+        "config": base_cfg, "extra_configs": args.extra_configs, "seeds": args.seeds, "world": world,
         "train_samples": n_train, "resumed": resumed, "paired_vs_ego_mlp": paired,
-        "aggregate_default_val": [{k: v for k, v in a.items() if k != "runs"} for a in aggs_default]})
+        "aggregate_default_val": [{k: v for k, v in a.items() if k != "runs"} for a in aggs_default],
+        **({"test": {"world": test_world, "rows": rows_test, "paired_vs_ego_mlp": paired_test,
+                     "aggregate": [{k: v for k, v in a.items() if k != "runs"} for a in aggs_test]}}
+           if test_world is not None else {})})
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from vdrive_eval.errors import run_main
+
+    raise SystemExit(run_main(main))

@@ -105,3 +105,115 @@ def test_a_larger_world_of_the_same_seed_holds_the_default_val_samples(bench, tm
     assert got is not None and list(got.tokens) == list(default.tokens)
     assert bench.default_val_within(default, default) is None
     assert bench.default_val_within(val_of(36, 1), default) is None
+
+
+def test_a_test_world_must_be_other_scenes(bench, tmp_path):
+    """``check_held_out``: a world of the same synth seed (it starts with the same scenes) or one that
+    shares sample tokens with the training split is refused naming --test-data; a world of another
+    seed passes. ``world_identity`` names each world by its synth command, not its folder."""
+    from click.testing import CliRunner
+
+    from vdrive_eval.cli import main
+    from vdrive_eval.errors import InputError
+    from vdrive_eval.io.groundtruth import groundtruth_from_dict
+    from vdrive_eval.io.nuscenes import build_groundtruth
+
+    def world(scenes: int, seed: int, *extra: str):
+        out = tmp_path / f"w{scenes}_{seed}"
+        result = CliRunner().invoke(main, ["synth", "--scenes", str(scenes), "--seed", str(seed), "--out", str(out),
+                                           *extra])
+        assert result.exit_code == 0, result.output
+        return out
+
+    def gt(root, split):
+        return groundtruth_from_dict(build_groundtruth(root, "v1.0-trainval", split=split, frame="ego"), split)
+
+    train_root, other_root, same_seed_root = world(4, 0), world(4, 1, "--val-fraction", "1"), world(5, 0)
+    gt_train = gt(train_root, "train")
+    v = "v1.0-trainval"
+    bench.check_held_out(train_root, v, other_root, v, gt_train, gt(other_root, "val"))
+    with pytest.raises(InputError, match=r"--test-data.*synth seed 0.*not held out"):
+        bench.check_held_out(train_root, v, same_seed_root, v, gt_train, gt(same_seed_root, "val"))
+    with pytest.raises(InputError, match=r"shares \d+ sample tokens"):  # its own train split, seed check aside
+        bench.check_held_out(train_root, v, other_root, v, gt_train, gt_train)
+    ident = bench.world_identity(other_root, v, {"val": gt(other_root, "val")})
+    assert ident["synth_command"] == "vdrive-eval synth --scenes 4 --seed 1 --val-fraction 1"
+    assert ident["scenes"] == 4 and ident["samples"]["val"] == len(gt(other_root, "val")) > 0
+    assert bench.world_identity(train_root, v, {})["synth_command"] == "vdrive-eval synth --scenes 4 --seed 0"
+
+
+def test_trajectory_predictions_round_trip(bench):
+    import numpy as np
+
+    from vdrive_eval.io.predictions import predictions_from_dict
+
+    traj = np.array([[[0.123456, -1.0], [2.0, 3.00004]]])
+    preds = bench.trajectory_predictions(traj, ["tok"], "m")
+    assert preds["predictions"]["tok"]["trajectory"] == [[0.1235, -1.0], [2.0, 3.0]]
+    assert predictions_from_dict(preds, "m").method == "m"
+
+
+def test_world_identity_of_a_camera_world(bench, tmp_path):
+    from tests.model.conftest import small_camera_world
+
+    root = small_camera_world(tmp_path / "cam", 2, seed=3, version="v1.0-mini")
+    ident = bench.world_identity(root, "v1.0-mini", {})
+    assert ident["synth_command"] == "vdrive-eval synth --scenes 2 --seed 3 --camera"
+    assert abs(ident["camera_sweep_s"] - 1 / 12) < 1e-9 and ident["synth_seed"] == 3
+
+
+def test_the_test_world_rows_match_independent_scoring(bench, tmp_path):
+    """End to end with ``--test-data`` (config tiny, one seed): the JSON's test rows for constant
+    velocity, the ego-status MLP and VDRive equal scoring them on the test world another way (the
+    baseline rebuilt from the test ground truth, the MLP refitted, ``vdrive-eval run`` on the run's
+    checkpoint then ``openloop``), and the report names both worlds by their synth commands."""
+    import json
+
+    from click.testing import CliRunner
+
+    from vdrive_eval.cli import main
+    from vdrive_eval.io.groundtruth import groundtruth_from_dict
+    from vdrive_eval.io.nuscenes import build_groundtruth
+    from vdrive_eval.io.predictions import predictions_from_dict
+    from vdrive_eval.openloop import baselines
+    from vdrive_eval.openloop.evaluate import evaluate
+    from vdrive_eval.synth.camera import render_camera
+    from vdrive_eval.synth.dataset import write_dataset
+
+    v = "v1.0-trainval"
+    train_root, test_root = tmp_path / "train", tmp_path / "test"
+    write_dataset(train_root, 8, seed=0, version=v, scene_length=(12, 14))
+    render_camera(train_root, v, height=48, width=96)
+    write_dataset(test_root, 2, seed=1, version=v, val_fraction=1.0, scene_length=(6, 8))
+    render_camera(test_root, v, height=48, width=96)
+    out = tmp_path / "out" / "r.md"
+    assert bench.main(["--work", str(tmp_path / "work"), "--data", str(train_root), "--test-data", str(test_root),
+                       "--config", "tiny", "--seeds", "0", "--variants", "main", "--device", "cpu", "--out", str(out),
+                       "--predictions-dir", str(tmp_path / "out" / "preds")]) == 0
+    doc = json.loads(out.with_suffix(".json").read_text())
+    assert doc["world"]["synth_command"] == "vdrive-eval synth --scenes 8 --seed 0 --camera"
+    assert doc["test"]["world"]["synth_command"] == "vdrive-eval synth --scenes 2 --seed 1 --val-fraction 1 --camera"
+    test_rows = {r["method"]: r for r in doc["test"]["rows"]}
+    assert set(test_rows) == {r["method"] for r in doc["rows"]}
+
+    def gt(root, split):
+        return groundtruth_from_dict(build_groundtruth(root, v, split=split, frame="ego"), split)
+
+    gt_test = gt(test_root, "val")
+
+    def avg(preds) -> tuple[float, float]:
+        s = evaluate(predictions_from_dict(preds, "x"), gt_test, "vdrive").summary["metrics"]
+        return s["l2_avg_m"], s["collision_avg_pct"]
+
+    def row_avg(name) -> tuple[float, float]:
+        return test_rows[name]["l2_avg_m"], test_rows[name]["collision_avg_pct"]
+
+    assert row_avg("constant velocity") == pytest.approx(avg(baselines.constant_velocity(gt_test)))
+    mlp = baselines.EgoStatusMLP(seed=0).fit(gt(train_root, "train"))
+    assert row_avg("ego-status MLP") == pytest.approx(avg(mlp.predict(gt_test)))
+    preds_path = tmp_path / "run_test.json"
+    res = CliRunner().invoke(main, ["run", "--checkpoint", str(tmp_path / "work" / "run_tiny_seed0"), "--data",
+                                    str(test_root), "--split", "val", "--out", str(preds_path)])
+    assert res.exit_code == 0, res.output
+    assert row_avg("VDRive (tiny)") == pytest.approx(avg(json.loads(preds_path.read_text())))
+    assert "## The same models on a held-out test world" in out.read_text()
