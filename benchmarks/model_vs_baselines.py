@@ -19,12 +19,19 @@ Usage::
     python benchmarks/model_vs_baselines.py --work /tmp/vdrive-bench [--data DIR] [--config small]
         [--seeds 0 1 2] [--variant-seeds 1] [--seeded-axes "VLA inputs"] [--extra-configs small_temporal]
         [--device auto] [--variants all|main] [--out reports/model/model_vs_baselines.md]
+        [--test-data DIR [--test-split val]]
 
 Seeds: every seed of ``--seeds`` trains the main config (its ``seed`` key overridden), the
 ego-status MLP (its seed), the ``--extra-configs`` configs (the first ``--extra-seeds`` seeds) and
 the variants of the ``--seeded-axes`` axes; the first ``--variant-seeds`` seeds train every variant. The table gives
 mean +- sd over the seeds a row has (sample sd, n - 1; "-" with one seed), a second table every
 seed's numbers.
+
+Test world: ``--test-data`` names a second camera world of other scenes (another synth seed, e.g.
+``vdrive-eval synth --scenes 128 --seed 1 --val-fraction 1 --camera``, every scene in val). Every
+row's models also predict its ``--test-split`` and are scored there, paired with the ego-status MLP as
+on val: a third split, since the head settings were chosen on val. A world of the training world's
+seed, or one sharing a sample token with its train split, is refused.
 
 Writes ``OUT`` (markdown) and ``OUT`` with ``.json`` (every summary), and prints the table; the val
 predictions of every VDRive row of the first seed go to ``--predictions-dir`` with an ablation spec

@@ -18,6 +18,7 @@ from tests.conftest import REPO
 REPORT = REPO / "reports" / "model" / "README.md"
 STORED = REPO / "reports" / "model" / "model_vs_baselines.json"
 WORLD128 = STORED.with_name("world128.json")  # the 128-scene world (benchmarks/model_vs_baselines.py --data)
+WORLD128_TEST = STORED.with_name("world128_test.json")  # the same world's models on a held-out world (--test-data)
 
 
 def _rows(block: str = "model-results") -> list[list[str]]:
@@ -31,8 +32,11 @@ def _rows(block: str = "model-results") -> list[list[str]]:
 
 
 def _aggregate(stored=STORED, key: str = "aggregate") -> dict[str, dict]:
+    """The stored aggregates by method; ``key`` may be a dotted path (``test.aggregate``)."""
     doc = json.loads(stored.read_text(encoding="utf-8"))
-    return {a["method"]: a for a in doc[key]}
+    for part in key.split("."):
+        doc = doc[part]
+    return {a["method"]: a for a in doc}
 
 
 def _numbers(cell: str) -> list[float]:
@@ -48,7 +52,8 @@ def test_the_table_has_the_rows_it_should():
 #: (marked block of the report, the benchmark output it quotes, the output's key)
 BLOCKS = (("model-results", STORED, "aggregate"), ("model-results-64", STORED.with_name("larger_world.json"), "aggregate"),
           ("model-results-128", WORLD128, "aggregate"),
-          ("model-results-128-default-val", WORLD128, "aggregate_default_val"))
+          ("model-results-128-default-val", WORLD128, "aggregate_default_val"),
+          ("model-results-128-test", WORLD128_TEST, "test.aggregate"))
 
 
 @pytest.mark.parametrize(("row", "stored", "key"), [(r, f, k) for b, f, k in BLOCKS for r in _rows(b)],
@@ -69,10 +74,11 @@ def test_each_row_quotes_the_stored_values(row, stored, key):
 
 def test_the_readme_quotes_only_stored_mean_and_sd_pairs():
     """Every "mean ± sd" the README's model section quotes is one of the stored aggregates (the default
-    world's benchmark or the 128-scene world's)."""
+    world's benchmark, the 128-scene world's, or its held-out test world's)."""
     text = (REPO / "README.md").read_text(encoding="utf-8")
     section = text[text.index("## The VDRive model"):text.index("## Explorer")]
-    aggregates = [*_aggregate().values(), *_aggregate(WORLD128).values()]
+    aggregates = [*_aggregate().values(), *_aggregate(WORLD128).values(),
+                  *_aggregate(WORLD128_TEST, "test.aggregate").values()]
     pairs = {(round(s["mean"], 3), round(s["sd"], 3)) for a in aggregates
              for key, s in a.items() if isinstance(s, dict) and s.get("sd") is not None}
     quoted = [(float(m), float(s)) for m, s in re.findall(r"(\d+\.\d+) ± (\d+\.\d+)", section)]
@@ -143,19 +149,43 @@ def test_collision_gap_is_the_paired_comparison_of_the_stored_files():
                            round(m["p_value"], 3)], (key, numbers)
 
 
-def test_the_paired_table_of_the_larger_world_is_the_stored_comparison():
-    """The ``model-paired-128`` block is what ``benchmarks/model_vs_baselines.py`` renders from the
-    stored ``paired_vs_ego_mlp`` (every seed, both metrics, to the printed digits)."""
+@pytest.mark.parametrize(("block_name", "stored", "key", "n_scenes"),
+                         [("model-paired-128", WORLD128, "paired_vs_ego_mlp", 32),
+                          ("model-paired-128-test", WORLD128_TEST, "test.paired_vs_ego_mlp", 128)],
+                         ids=["val", "test"])
+def test_the_paired_table_of_the_larger_world_is_the_stored_comparison(block_name, stored, key, n_scenes):
+    """The ``model-paired-128`` block (the 128-scene world's val split) and the ``model-paired-128-test``
+    block (the held-out test world) are what ``benchmarks/model_vs_baselines.py`` renders from the
+    stored paired comparisons (every seed, both metrics, to the printed digits)."""
     from tests.conftest import load_script
 
     bench = load_script(REPO / "benchmarks" / "model_vs_baselines.py")
-    doc = json.loads(WORLD128.read_text(encoding="utf-8"))
-    assert [p["seed"] for p in doc["paired_vs_ego_mlp"]] == [0, 1, 2]
-    assert all(p["n_scenes"] == 32 for p in doc["paired_vs_ego_mlp"])
-    rendered = [line for line in bench.markdown_paired(doc["paired_vs_ego_mlp"], "VDRive (small)").splitlines()
+    paired = json.loads(stored.read_text(encoding="utf-8"))
+    for part in key.split("."):
+        paired = paired[part]
+    assert [p["seed"] for p in paired] == [0, 1, 2]
+    assert all(p["n_scenes"] == n_scenes for p in paired)
+    rendered = [line for line in bench.markdown_paired(paired, "VDRive (small)").splitlines()
                 if line.startswith("| ")]
     text = REPORT.read_text(encoding="utf-8")
-    block = text[text.index("<!-- model-paired-128:begin -->"):text.index("<!-- model-paired-128:end -->")]
+    block = text[text.index(f"<!-- {block_name}:begin -->"):text.index(f"<!-- {block_name}:end -->")]
     assert [line for line in block.splitlines() if line.startswith("| ")] == rendered
-    md_lines = (REPO / "reports" / "model" / "world128.md").read_text(encoding="utf-8").splitlines()
+    md_lines = stored.with_suffix(".md").read_text(encoding="utf-8").splitlines()
     assert all(line in md_lines for line in rendered)
+
+
+def test_the_test_world_run_reproduced_the_val_rows_of_the_128_scene_world():
+    """``world128_test.json`` retrained the runs of ``world128.json`` (same world, configs and seeds) on
+    another machine before scoring them on the held-out world; its val rows must be the stored ones,
+    to every digit, so the test-world rows are those models' and the held-out world is not in training."""
+    old = {(r["method"], r["seed"]): r for r in json.loads(WORLD128.read_text(encoding="utf-8"))["rows"]}
+    doc = json.loads(WORLD128_TEST.read_text(encoding="utf-8"))
+    assert doc["rows"] and {(r["method"], r["seed"]) for r in doc["rows"]} <= set(old)
+    for r in doc["rows"]:
+        for key in ("l2_1s_m", "l2_2s_m", "l2_3s_m", "l2_avg_m", "collision_1s_pct", "collision_2s_pct",
+                    "collision_3s_pct", "collision_avg_pct", "n_evaluated"):
+            assert r[key] == old[(r["method"], r["seed"])][key], (r["method"], r["seed"], key)
+    test = doc["test"]["world"]
+    assert test["synth_seed"] != doc["world"]["synth_seed"] == 0
+    assert test["synth_command"] == "vdrive-eval synth --scenes 128 --seed 1 --val-fraction 1 --camera"
+    assert {r["n_evaluated"] for r in doc["test"]["rows"]} == {4799}
