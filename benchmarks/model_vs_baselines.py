@@ -154,36 +154,32 @@ def trajectory_predictions(traj, tokens, method: str) -> dict:
                             for i, tok in enumerate(tokens)}}
 
 
-def world_identity(data_dir: Path, version: str, split_gt: dict) -> dict:
+def world_identity(world, data_dir: Path, version: str, split_gt: dict) -> dict:
     """What a synthetic world is, so that a report names it without the folder it lay in: the synth
-    seed and val fraction from its sidecar, its scene count, the camera sweep (``vdrive_camera.json``,
-    None without a camera), the samples per split of ``split_gt``, and the ``vdrive-eval synth`` command
-    that writes it. The sidecar does not record the scene-length range (the command gives the
-    default), so the sample counts are what tells a world of other lengths apart."""
-    from vdrive_eval.io.files import read_json
-    from vdrive_eval.synth.camera import SWEEP_S
-    from vdrive_eval.synth.sidecar import SIDECAR_NAME
+    seed, val fraction and scene count of its sidecar ``world`` (:func:`~vdrive_eval.synth.sidecar.load_world`),
+    the camera sweep (``vdrive_camera.json``, None without a camera), the samples per split of
+    ``split_gt``, and the ``vdrive-eval synth`` command that writes it. The sidecar does not record the
+    scene-length range (the command gives the default), so the sample counts are what tells a world of
+    other lengths apart."""
+    from vdrive_eval.synth.camera import INDEX_NAME, SWEEP_S, load_camera_index
 
-    doc = read_json(Path(data_dir) / version / SIDECAR_NAME)
-    camera_file = Path(data_dir) / version / "vdrive_camera.json"
-    sweep = read_json(camera_file).get("sweep_s") if camera_file.exists() else None
-    n, frac = len(doc["scenes"]), doc["val_fraction"]
-    command = (f"vdrive-eval synth --scenes {n} --seed {doc['seed']}" + ("" if frac == 0.25 else f" --val-fraction {frac:g}")
+    has_camera = (Path(data_dir) / version / INDEX_NAME).exists()
+    sweep = load_camera_index(data_dir, version)["sweep_s"] if has_camera else None
+    n, frac = len(world.scenes), world.val_fraction
+    command = (f"vdrive-eval synth --scenes {n} --seed {world.seed}" + ("" if frac == 0.25 else f" --val-fraction {frac:g}")
                + ("" if sweep is None else " --camera" + ("" if abs(sweep - SWEEP_S) < 1e-9 else f" --camera-sweep-s {sweep:g}")))
-    return {"synth_seed": doc["seed"], "val_fraction": frac, "scenes": n, "version": version, "camera_sweep_s": sweep,
+    return {"synth_seed": world.seed, "val_fraction": frac, "scenes": n, "version": version, "camera_sweep_s": sweep,
             "samples": {split: len(gt) for split, gt in split_gt.items()}, "synth_command": command}
 
 
-def check_held_out(train_dir: Path, train_version: str, test_dir: Path, test_version: str, gt_train, gt_test) -> None:
-    """InputError unless the test world is other scenes than the training world: another synth seed
-    (a world of the same seed starts with the same scenes) and no sample token in common."""
+def check_held_out(train_world, train_dir: Path, test_world, test_dir: Path, gt_train, gt_test) -> None:
+    """InputError unless the test world (sidecar ``test_world``) is other scenes than the training world
+    (``train_world``): another synth seed (a world of the same seed starts with the same scenes) and
+    no sample token in common."""
     from vdrive_eval.errors import input_error
-    from vdrive_eval.synth.sidecar import load_world
 
-    seed_train = load_world(train_dir, train_version).seed
-    seed_test = load_world(test_dir, test_version).seed
-    if seed_train == seed_test:
-        raise input_error(f"has synth seed {seed_test}, the seed of the training world {train_dir}; a world of "
+    if train_world.seed == test_world.seed:
+        raise input_error(f"has synth seed {test_world.seed}, the seed of the training world {train_dir}; a world of "
                           "the same seed starts with the same scenes, so it is not held out (use another --seed)",
                           test_dir, field="--test-data")
     common = set(map(str, gt_train.tokens)) & set(map(str, gt_test.tokens))
@@ -349,18 +345,26 @@ def main(argv: list[str] | None = None) -> int:
     from vdrive_eval.model import pipeline
     from vdrive_eval.model.data import load_model_data
 
+    from vdrive_eval.io.files import check_outputs
+
+    check_outputs({"--out": args.out, "--out's JSON": args.out.with_suffix(".json")},
+                  [("--data", args.data), ("--test-data", args.test_data)], {"--predictions-dir": args.predictions_dir})
     args.work.mkdir(parents=True, exist_ok=True)
     from vdrive_eval.synth.default import camera_world
 
     data_dir, version = camera_world(args.data, args.work)
     gt_val = groundtruth_from_dict(build_groundtruth(data_dir, version, split="val", frame="ego"), "val")
     gt_train = groundtruth_from_dict(build_groundtruth(data_dir, version, split="train", frame="ego"), "train")
-    gt_test = test_data = test_dir = None
+    from vdrive_eval.synth.sidecar import load_world
+
+    train_world = load_world(data_dir, version)  # read once: the held-out check and the report's world
+    gt_test = test_data = test_dir = test_sidecar = None
     if args.test_data is not None:
         test_dir, test_version = camera_world(args.test_data, args.work)
         gt_test = groundtruth_from_dict(build_groundtruth(test_dir, test_version, split=args.test_split, frame="ego"),
                                         args.test_split)
-        check_held_out(data_dir, version, test_dir, test_version, gt_train, gt_test)
+        test_sidecar = load_world(test_dir, test_version)
+        check_held_out(train_world, data_dir, test_sidecar, test_dir, gt_train, gt_test)
 
     from vdrive_eval.io.groundtruth import default_groundtruth_path
     from vdrive_eval.io.gt_load import load_groundtruth
@@ -479,7 +483,7 @@ def main(argv: list[str] | None = None) -> int:
         write_text_atomic(reports / "model_ablation.toml", ablation_spec(main_file, spec_rows, args.protocol, gt_rel))
     device = "cuda" if (args.device == "cuda" or (args.device == "auto" and torch.cuda.is_available())) else "cpu"
     n_train = len(train_data)
-    world = world_identity(data_dir, version, {"train": gt_train, "val": gt_val})
+    world = world_identity(train_world, data_dir, version, {"train": gt_train, "val": gt_val})
     header = (f"# VDRive vs baselines on a camera world of {world['scenes']} scenes (`{world['synth_command']}`; "
               f"val, {len(gt_val)} samples), protocol {args.protocol}\n\n"
               f"L2 and collision averaged over the steps up to each horizon (protocol {args.protocol}); "
@@ -496,7 +500,8 @@ def main(argv: list[str] | None = None) -> int:
     aggs_default = aggregate(rows_default) if rows_default else []
     test_world, aggs_test, paired_test = None, [], []
     if gt_test is not None:
-        test_world = dict(world_identity(test_dir, test_version, {args.test_split: gt_test}), split=args.test_split)
+        test_world = dict(world_identity(test_sidecar, test_dir, test_version, {args.test_split: gt_test}),
+                          split=args.test_split)
         aggs_test = aggregate(rows_test)
         paired_test = paired_vs_mlp(scored_test, main_name, args.seeds, gt_test, args.protocol)
     text = (markdown_aggregate(aggs, header) + "\n" + markdown_paired(paired, main_name) + "\n"

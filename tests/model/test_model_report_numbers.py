@@ -31,12 +31,17 @@ def _rows(block: str = "model-results") -> list[list[str]]:
     return rows
 
 
-def _aggregate(stored=STORED, key: str = "aggregate") -> dict[str, dict]:
-    """The stored aggregates by method; ``key`` may be a dotted path (``test.aggregate``)."""
+def _stored(stored, key: str):
+    """The value at ``key`` of the stored JSON; ``key`` may be a dotted path (``test.aggregate``)."""
     doc = json.loads(stored.read_text(encoding="utf-8"))
     for part in key.split("."):
         doc = doc[part]
-    return {a["method"]: a for a in doc}
+    return doc
+
+
+def _aggregate(stored=STORED, key: str = "aggregate") -> dict[str, dict]:
+    """The stored aggregates by method."""
+    return {a["method"]: a for a in _stored(stored, key)}
 
 
 def _numbers(cell: str) -> list[float]:
@@ -160,9 +165,7 @@ def test_the_paired_table_of_the_larger_world_is_the_stored_comparison(block_nam
     from tests.conftest import load_script
 
     bench = load_script(REPO / "benchmarks" / "model_vs_baselines.py")
-    paired = json.loads(stored.read_text(encoding="utf-8"))
-    for part in key.split("."):
-        paired = paired[part]
+    paired = _stored(stored, key)
     assert [p["seed"] for p in paired] == [0, 1, 2]
     assert all(p["n_scenes"] == n_scenes for p in paired)
     rendered = [line for line in bench.markdown_paired(paired, "VDRive (small)").splitlines()

@@ -117,6 +117,7 @@ def test_a_test_world_must_be_other_scenes(bench, tmp_path):
     from vdrive_eval.errors import InputError
     from vdrive_eval.io.groundtruth import groundtruth_from_dict
     from vdrive_eval.io.nuscenes import build_groundtruth
+    from vdrive_eval.synth.sidecar import load_world
 
     def world(scenes: int, seed: int, *extra: str):
         out = tmp_path / f"w{scenes}_{seed}"
@@ -131,15 +132,16 @@ def test_a_test_world_must_be_other_scenes(bench, tmp_path):
     train_root, other_root, same_seed_root = world(4, 0), world(4, 1, "--val-fraction", "1"), world(5, 0)
     gt_train = gt(train_root, "train")
     v = "v1.0-trainval"
-    bench.check_held_out(train_root, v, other_root, v, gt_train, gt(other_root, "val"))
+    train_w, other_w, same_w = (load_world(r, v) for r in (train_root, other_root, same_seed_root))
+    bench.check_held_out(train_w, train_root, other_w, other_root, gt_train, gt(other_root, "val"))
     with pytest.raises(InputError, match=r"--test-data.*synth seed 0.*not held out"):
-        bench.check_held_out(train_root, v, same_seed_root, v, gt_train, gt(same_seed_root, "val"))
+        bench.check_held_out(train_w, train_root, same_w, same_seed_root, gt_train, gt(same_seed_root, "val"))
     with pytest.raises(InputError, match=r"shares \d+ sample tokens"):  # its own train split, seed check aside
-        bench.check_held_out(train_root, v, other_root, v, gt_train, gt_train)
-    ident = bench.world_identity(other_root, v, {"val": gt(other_root, "val")})
+        bench.check_held_out(train_w, train_root, other_w, other_root, gt_train, gt_train)
+    ident = bench.world_identity(other_w, other_root, v, {"val": gt(other_root, "val")})
     assert ident["synth_command"] == "vdrive-eval synth --scenes 4 --seed 1 --val-fraction 1"
     assert ident["scenes"] == 4 and ident["samples"]["val"] == len(gt(other_root, "val")) > 0
-    assert bench.world_identity(train_root, v, {})["synth_command"] == "vdrive-eval synth --scenes 4 --seed 0"
+    assert bench.world_identity(train_w, train_root, v, {})["synth_command"] == "vdrive-eval synth --scenes 4 --seed 0"
 
 
 def test_trajectory_predictions_round_trip(bench):
@@ -156,8 +158,10 @@ def test_trajectory_predictions_round_trip(bench):
 def test_world_identity_of_a_camera_world(bench, tmp_path):
     from tests.model.conftest import small_camera_world
 
+    from vdrive_eval.synth.sidecar import load_world
+
     root = small_camera_world(tmp_path / "cam", 2, seed=3, version="v1.0-mini")
-    ident = bench.world_identity(root, "v1.0-mini", {})
+    ident = bench.world_identity(load_world(root, "v1.0-mini"), root, "v1.0-mini", {})
     assert ident["synth_command"] == "vdrive-eval synth --scenes 2 --seed 3 --camera"
     assert abs(ident["camera_sweep_s"] - 1 / 12) < 1e-9 and ident["synth_seed"] == 3
 
@@ -217,3 +221,17 @@ def test_the_test_world_rows_match_independent_scoring(bench, tmp_path):
     assert res.exit_code == 0, res.output
     assert row_avg("VDRive (tiny)") == pytest.approx(avg(json.loads(preds_path.read_text())))
     assert "## The same models on a held-out test world" in out.read_text()
+
+
+def test_out_over_a_file_of_an_input_world_is_refused_before_anything_runs(bench, tmp_path):
+    """``--out``'s JSON would replace the test world's sidecar: refused naming both, nothing written."""
+    from vdrive_eval.errors import InputError
+
+    world = tmp_path / "test_world" / "v1.0-trainval"
+    world.mkdir(parents=True)
+    sidecar = world / "vdrive_world.json"
+    sidecar.write_text('{"keep": true}')
+    with pytest.raises(InputError, match=r"vdrive_world.json: --out's JSON is a file inside the input folder .*--test-data"):
+        bench.main(["--work", str(tmp_path / "work"), "--data", str(tmp_path / "train"), "--test-data",
+                    str(tmp_path / "test_world"), "--out", str(world / "vdrive_world.md")])
+    assert sidecar.read_text() == '{"keep": true}' and not (tmp_path / "work").exists()

@@ -115,6 +115,8 @@ def test_sidecar_matches_the_tables(dataset):
     assert set(world.scenes) == {s["token"] for s in t["scene"]}
     assert set(world.samples) == {s["token"] for s in t["sample"]}
     assert set(world.instances) == {i["token"] for i in t["instance"]}
+    n_val = sum(1 for info in world.scenes.values() if info.split == "val")
+    assert 0 < world.val_fraction < 1 and n_val == int(len(world.scenes) * world.val_fraction + 0.5)
     scene_of = {s["token"]: s["scene_token"] for s in t["sample"]}
     for tok, ctrl in world.samples.items():
         assert ctrl.scene_token == scene_of[tok]
@@ -182,3 +184,21 @@ def test_devkit_loads_and_walks_the_tables(dataset):
             walked += 1
             tok = sample["next"]
     assert walked == info.n_samples
+
+
+@pytest.mark.parametrize("field", ["seed", "val_fraction"])
+def test_a_sidecar_without_a_header_field_is_an_input_error(dataset, tmp_path, field):
+    import json
+    import shutil
+
+    from vdrive_eval.errors import InputError
+
+    root, _info, _t = dataset
+    copy = tmp_path / "copy"
+    shutil.copytree(root / VERSION, copy / VERSION)
+    path = copy / VERSION / "vdrive_world.json"
+    doc = json.loads(path.read_text())
+    del doc[field]
+    path.write_text(json.dumps(doc))
+    with pytest.raises(InputError, match=rf"vdrive_world.json: malformed sidecar \(KeyError: '{field}'\)"):
+        load_world(copy, VERSION)

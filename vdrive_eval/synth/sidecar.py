@@ -105,6 +105,7 @@ class WorldSidecar:
     scenes: dict[str, SceneInfo]
     samples: dict[str, SampleControls]
     instances: dict[str, str]
+    val_fraction: float
 
     def scene_of_sample(self, sample_token: str) -> SceneInfo:
         return self.scenes[self.samples[sample_token].scene_token]
@@ -126,6 +127,7 @@ def load_world(dataroot: str | os.PathLike, version: str) -> WorldSidecar:
         samples = {t: SampleControls(d["scene_token"], int(d["index"]), tuple(d["u"]), tuple(d["u_mean"]),
                                      float(d["speed_mps"]), float(d["accel_mps2"]), float(d["yaw_rate_rps"]))
                    for t, d in doc["samples"].items()}
+        return WorldSidecar(int(doc["seed"]), dict(doc["ego_model"]), scenes, samples, dict(doc.get("instances", {})),
+                            float(doc["val_fraction"]))
     except (KeyError, TypeError, ValueError) as exc:
         raise input_error(f"malformed sidecar ({type(exc).__name__}: {exc})", path) from None
-    return WorldSidecar(int(doc["seed"]), dict(doc["ego_model"]), scenes, samples, dict(doc.get("instances", {})))
