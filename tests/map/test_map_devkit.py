@@ -4,7 +4,8 @@ Per keyframe ego pose of the reference dataroot (and of a synthetic dataset with
 ``gt build`` stores are compared with what the devkit extracts for the same patch: the drivable
 area (symmetric difference), the dividers (Hausdorff distance), the road boundary (rebuilt here from
 the devkit's own road_segment / lane polygons) and OmniDrive's drivable raster (the devkit's
-``get_map_mask`` vs our rendering of the stored polygons, pixel for pixel).
+``get_map_mask`` vs our rendering of the stored polygons, pixel for pixel). Our unions are on a
+1e-6 m grid and without slivers narrower than 1 cm (``union_polygons``), hence the tolerances.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import pytest
 from tests.conftest import data_path
 from vdrive_eval.io.groundtruth import groundtruth_from_dict
 from vdrive_eval.io.nuscenes import build_groundtruth
-from vdrive_eval.io.nuscenes_map import MAP_HALF_M, NuScenesMap, float32_pose, map_path
+from vdrive_eval.io.nuscenes_map import MAP_HALF_M, SLIVER_WIDTH_M, NuScenesMap, float32_pose, map_path
 
 nusc_map = pytest.importorskip("nuscenes.map_expansion.map_api", reason="nuscenes-devkit is not installed")
 nuscenes = pytest.importorskip("nuscenes.nuscenes", reason="nuscenes-devkit is not installed")
@@ -51,6 +52,10 @@ def setup(request, tmp_path_factory):
     return nusc, gt, poses
 
 
+def _polygons(geom) -> list:
+    return [g for g in getattr(geom, "geoms", [geom]) if g.geom_type == "Polygon" and not g.is_empty]
+
+
 def _devkit(location, root=ROOT):
     m = nusc_map.NuScenesMap(dataroot=str(root), map_name=location)
     return m, nusc_map.NuScenesMapExplorer(m)
@@ -72,7 +77,12 @@ def test_drivable_area_and_dividers_equal_the_devkit(setup):
         patch = (x, y, side, side)
         dk = ops.unary_union(explorer._get_layer_polygon(patch, math.degrees(yaw), "drivable_area"))
         ours = _ours_polygon(m)
-        assert ours.symmetric_difference(dk).area < 1e-6, gt.tokens[i]
+        # ours is the devkit's union without its slivers (union_polygons: seams filled, strips
+        # dropped): every piece of the difference is a strip narrower than SLIVER_WIDTH_M
+        diff = ours.symmetric_difference(dk)
+        assert diff.area < 1e-3, gt.tokens[i]
+        for piece in _polygons(diff):
+            assert 2 * piece.area / piece.length < SLIVER_WIDTH_M, (gt.tokens[i], piece.wkt[:80])
         for layer in ("lane_divider", "road_divider"):
             dk_lines = explorer._get_layer_line(patch, math.degrees(yaw), layer)
             mine = getattr(m, layer)
@@ -104,8 +114,11 @@ def test_road_boundary_from_the_devkits_polygons(setup):
         mine = MultiLineString([ln for ln in m.road_boundary]) if m.road_boundary else LineString()
         assert contour.is_empty == mine.is_empty
         if not contour.is_empty:
-            assert contour.hausdorff_distance(mine) < 1e-6, gt.tokens[i]
-            assert abs(contour.length - mine.length) < 1e-6, gt.tokens[i]
+            # the union is computed on a 1e-6 m grid (snap-rounding moves vertices by a few 1e-6 m)
+            assert contour.hausdorff_distance(mine) < 1e-5, gt.tokens[i]
+            # and each segment's length by at most twice a vertex's move
+            segments = sum(len(ln) - 1 for ln in m.road_boundary)
+            assert abs(contour.length - mine.length) < 1.5e-6 * segments, gt.tokens[i]
 
 
 def test_omnidrive_drivable_raster_equals_get_map_mask(setup):

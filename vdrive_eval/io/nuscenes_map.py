@@ -21,6 +21,12 @@ ego frame; :mod:`vdrive_eval.io.nuscenes` moves it to ``lidar_top`` when asked):
   centred on the pose as BEV-Planner's float32 ego pose holds it (:func:`float32_pose`);
 - ``lane_divider``, ``road_divider``: the divider lines within the square patch.
 
+Both unions go through :func:`union_polygons`: computed on a 1e-6 m grid and without slivers (holes
+and strips narrower than 1 cm, the seams between polygons whose shared edges do not quite
+coincide). Where the devkit's plain union differs, it is by such slivers and by the grid; without
+them the stored map changed with the last bit of a pose (one ulp of numpy's sin/cos differs between
+CPUs), and a seam read as two road-boundary lines across the road.
+
 Only the ground-truth builder (and the synthetic-map tests) use shapely here; the open-loop metrics
 read the stored coordinates.
 """
@@ -49,6 +55,16 @@ MAP_HALF_M = 60.0
 #: BEV-Planner / MapTR boundary patch: (lateral, longitudinal) size in metres and the inner margin.
 BOUNDARY_PATCH_M = (50.0, 102.4)
 BOUNDARY_MARGIN_M = 0.2
+#: metres: the grid the unions (drivable area, road-boundary polygons) are computed on (GEOS
+#: snap-rounding). Without it the union's output depends on the last bits of its inputs (a pose
+#: computed one ulp differently on another CPU gives other collinear vertices and zero-width holes,
+#: the latter read as extra boundary lines); on the grid it does not, and zero-width slivers collapse.
+#: Coordinates move by at most half of it.
+UNION_GRID_M = 1e-6
+#: metres: a hole of the union narrower than this (twice its area over its perimeter) is a seam
+#: between two polygons whose shared edges do not quite coincide, not a road feature: it is filled
+#: (else its two sides become a road boundary); a polygon of the union this thin is dropped.
+SLIVER_WIDTH_M = 0.01
 #: the patch BEV-Planner's LoadVectorMap substitutes when a sample's patch holds no map vector at all
 #: (no divider, pedestrian crossing or boundary): boston-seaport at this pose (has_valid_map = False)
 FALLBACK_LOCATION = "boston-seaport"
@@ -211,11 +227,10 @@ class NuScenesMap:
         h, w = BOUNDARY_PATCH_M
         roads = self.local_geometries("road_segment", x, y, yaw_deg, h, w)
         lanes = self.local_geometries("lane", x, y, yaw_deg, h, w)
-        union = ops.unary_union([ops.unary_union(roads), ops.unary_union(lanes)])
         max_x, max_y = w / 2.0, h / 2.0
         m = BOUNDARY_MARGIN_M
         inner = box(-max_x + m, -max_y + m, max_x - m, max_y - m)
-        polys = _polygons_of(union)
+        polys = union_polygons(roads + lanes)
         pieces = []
         # exteriors first, then interiors (the reference's order); exteriors clockwise, interiors counter-clockwise
         rings = [(p.exterior, True) for p in polys] + [(r, False) for p in polys for r in p.interiors]
@@ -268,6 +283,33 @@ def _rings(poly) -> list[list[list[float]]]:
     return [ext.tolist()] + [np.asarray(r.coords, dtype=np.float64)[:-1, :2].tolist() for r in poly.interiors]
 
 
+def _width(ring) -> float:
+    """Twice the area over the perimeter of the polygon a ring bounds: its width when it is a thin strip."""
+    from shapely.geometry import Polygon  # noqa: PLC0415
+
+    length = ring.length
+    return 0.0 if length == 0 else 2.0 * Polygon(ring).area / length
+
+
+def union_polygons(geoms: list) -> list:
+    """The polygons of the union of ``geoms``, computed on :data:`UNION_GRID_M`, without slivers: holes
+    and polygons narrower than :data:`SLIVER_WIDTH_M` are filled / dropped (GEOS returns a lone
+    polygon as it is, off the grid). The same polygons for inputs that differ in their last bits,
+    so a stored map does not depend on the CPU that computed the poses."""
+    import shapely  # noqa: PLC0415
+    from shapely.geometry import Polygon  # noqa: PLC0415
+
+    if not geoms:
+        return []
+    out = []
+    for p in _polygons_of(shapely.union_all(geoms, grid_size=UNION_GRID_M)):
+        if _width(p.exterior) < SLIVER_WIDTH_M:
+            continue
+        holes = [r for r in p.interiors if _width(r) >= SLIVER_WIDTH_M]
+        out.append(p if len(holes) == len(p.interiors) else Polygon(p.exterior, holes))
+    return out
+
+
 def _polygons_of(geom) -> list:
     if geom.is_empty:
         return []
@@ -302,13 +344,10 @@ def sample_map(nmap: NuScenesMap, location: str, x: float, y: float, yaw_rad: fl
     stored road boundary is the one of its substitute patch (:data:`FALLBACK_POSE`) and the key
     ``road_boundary_substituted`` is written, true (without ``fallback`` the boundary stays empty).
     """
-    from shapely import ops  # noqa: PLC0415
-
     yaw_deg = math.degrees(yaw_rad)
     side = 2.0 * MAP_HALF_M
     drivable = nmap.local_geometries("drivable_area", x, y, yaw_deg, side, side)
-    union = ops.unary_union(drivable) if drivable else None
-    polys = [] if union is None else _polygons_of(union)
+    polys = union_polygons(drivable)
     # the devkit's own pieces (each listed polygon cut by the patch, in record order): what its
     # get_map_mask rasterises polygon by polygon (OmniDrive); the union's vertices differ on shared edges
     parts = [_rings(p) for g in drivable for p in _polygons_of(g)]
