@@ -460,7 +460,9 @@ def main(argv: list[str] | None = None) -> int:
         for extra in (args.extra_configs if args.extra_seeds is None or k < args.extra_seeds else []):
             cfg = pipeline.load_config(extra, {"seed": seed})
             run_dir = args.work / f"run_{cfg['name']}_seed{seed}"
-            secs = train_run(cfg, run_dir)
+            # the stages whose config sections equal the main run's are its own (e.g. small vs
+            # small_nav: the same tokenizer, VLA and policy, another refinement head)
+            secs = train_run(cfg, run_dir, reuse_from=main_dir)
             preds, test_preds = predict(run_dir)
             score(f"VDRive ({cfg['name']})", preds, secs, seed, test_preds)
         if args.variants != "all":

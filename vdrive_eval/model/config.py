@@ -28,6 +28,7 @@ STAGE_SECTIONS = {"tokenizer": ("seed", "threads", "data", "tokenizer"), "vla_pr
                   "vla_finetune": ("finetune",), "reward_dataset": ("rewards",), "policy": ("policy",),
                   "refine": ("refine",)}
 REFINE_KINDS = ("transformer", "lstm", "gru", "none")
+COMMAND_SOURCES = ("vla", "navigation")
 REFINE_BASES = ("vla", "cv", "motion")
 LR_SCHEDULES = ("constant", "cosine")
 STATE_TRAJECTORIES = ("vla", "pair")
@@ -75,8 +76,12 @@ DEFAULTS: dict[str, Any] = {
     # c_noise_m at the horizon, linear in the step), so that the head does not trust the train split's
     # VLA trajectories and policy actions more than it can on new data; 0 = off (the paper's training)
     # refine.lr_schedule: "constant" (as before) or "cosine" (annealed to 0 over the epochs)
+    # refine.command_source: the command the head sees (refine.model.command true): "vla", the VLA's
+    # predicted command n^t (the paper's), or "navigation", the sample's driving command as every
+    # nuScenes planner (UniAD, VAD, AD-MLP) and the ego-status MLP baseline take it: a route input
+    # that nuScenes derives from the ground-truth future, never the VLA's target otherwise
     "refine": {"kind": "transformer", "epochs": 30, "batch_size": 64, "lr": 1e-3, "lr_schedule": "constant",
-               "c_noise_m": 0.0, "u_noise": 0.0,
+               "c_noise_m": 0.0, "u_noise": 0.0, "command_source": "vla",
                "model": {"d_traj": 32, "d_action": 32, "layers": 2, "heads": 4,
                          "base": "vla", "ego_status": False, "command": False, "scale_m": 1.0}},
 }
@@ -174,6 +179,12 @@ def validate_config(raw: Any, source: str) -> dict:
     if cfg["refine"]["lr_schedule"] not in LR_SCHEDULES:
         raise input_error(f"config key 'refine.lr_schedule' is {cfg['refine']['lr_schedule']!r}: expected "
                           f"{', '.join(LR_SCHEDULES)}", source)
+    if cfg["refine"]["command_source"] not in COMMAND_SOURCES:
+        raise input_error(f"config key 'refine.command_source' is {cfg['refine']['command_source']!r}: expected "
+                          f"{', '.join(COMMAND_SOURCES)}", source)
+    if cfg["refine"]["command_source"] == "navigation" and not rm["command"]:
+        raise input_error("config key 'refine.command_source' is 'navigation' but 'refine.model.command' is "
+                          "false: the head would not see the command", source)
     for key in ("c_noise_m", "u_noise"):
         if cfg["refine"][key] < 0:
             raise input_error(f"config key 'refine.{key}' is {cfg['refine'][key]}: expected a number >= 0", source)

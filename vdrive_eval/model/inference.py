@@ -25,7 +25,7 @@ from vdrive_eval.model.checkpoint import RunDir
 from vdrive_eval.model.config import STAGES, code_version
 from vdrive_eval.model.data import COMMAND_NAMES, ModelData, with_camera_sweep
 from vdrive_eval.model.models import Models, load_models, policy_U, vla_predict
-from vdrive_eval.model.refine import refine_inputs
+from vdrive_eval.model.refine import navigation_command, refine_inputs
 from vdrive_eval.model.runtime import Runtime, deterministic
 
 
@@ -65,7 +65,7 @@ def predict(loaded: LoadedRun, data: ModelData, seed: int = 0) -> dict[str, dict
         pred = vla_predict(models.vla, data, cfg, device)
         U = policy_U(models, data, pred, device, seed)
         traj = models.refiner(pred["trajectory"], U, **refine_inputs(models.refiner, pred, data.ego_status, device,
-                                                                         data.motion_speed)
+                                                                         data.motion_speed, navigation_command(cfg, data))
                               ).cpu().numpy().astype(np.float64)
     heading = headings_from_displacement(traj)  # the metrics' rule (geometry/heading.py)
     action = U[:, 0].cpu().numpy().astype(np.float64)

@@ -24,8 +24,10 @@ Extensions beyond the paper (``refine.model`` config keys; their defaults give t
 * ``ego_status: true``: the ego status ``e`` = (speed m/s, acceleration m/s^2, yaw rate rad/s, all
   from the current and the previous sample) joins ``U`` in the MLP: ``Tile(MLP([U, e / s_e]))``
   with ``s_e`` = :data:`EGO_SCALE`.
-* ``command: true``: the VLA's predicted command ``n^t`` (one-hot) joins ``U`` in the MLP (never the
-  sample's annotated command, which is a target).
+* ``command: true``: the VLA's predicted command ``n^t`` (one-hot) joins ``U`` in the MLP. With the
+  config key ``refine.command_source: "navigation"`` it is the sample's driving command instead, the
+  route input every nuScenes planner (UniAD, VAD, AD-MLP) and the ego-status MLP baseline take
+  (:func:`navigation_command`); by default the annotated command is the VLA's target only.
 * ``scale_m``: ``c`` is divided by it before ``Proj`` and ``Decode``'s output multiplied by it (a
   reparametrisation for the optimiser: the paper's form is ``scale_m = 1``, raw metres).
 
@@ -142,17 +144,24 @@ def make_refiner(kind: str, horizon: int = 6, **kwargs) -> nn.Module:
     return RefinementHead(kind, horizon, **kwargs)
 
 
-def refine_inputs(refiner: nn.Module, pred: dict, ego_status, device, motion_speed=None) -> dict:
-    """Keyword inputs beyond ``(c, U)`` that ``refiner`` was built to use: the VLA's command (one-hot,
-    from ``pred["command"]``), the ego status [N, 3] and the speed read from the pixels [N] (numpy or
-    torch)."""
+def navigation_command(cfg: dict, data):
+    """The driving command [N] the head sees instead of the VLA's (``refine.command_source:
+    "navigation"``), or None (the VLA's, the default)."""
+    return data.command if cfg["refine"]["command_source"] == "navigation" else None
+
+
+def refine_inputs(refiner: nn.Module, pred: dict, ego_status, device, motion_speed=None, command=None) -> dict:
+    """Keyword inputs beyond ``(c, U)`` that ``refiner`` was built to use: the command (one-hot, of
+    ``command`` [N] when given, else the VLA's ``pred["command"]``), the ego status [N, 3] and the
+    speed read from the pixels [N] (numpy or torch)."""
     out = {}
     if getattr(refiner, "use_motion", False):
         if motion_speed is None:
             raise ValueError("this refinement head needs the motion speed (data.camera_sweep)")
         out["motion_speed"] = torch.as_tensor(motion_speed, dtype=torch.float32, device=device)
     if getattr(refiner, "use_command", False):
-        out["command"] = torch.nn.functional.one_hot(pred["command"].long(), 3).float().to(device)
+        cmd = pred["command"] if command is None else torch.as_tensor(command)
+        out["command"] = torch.nn.functional.one_hot(cmd.long(), 3).float().to(device)
     if getattr(refiner, "use_ego", False):
         out["ego_status"] = torch.as_tensor(ego_status, dtype=torch.float32, device=device)
     return out

@@ -11,7 +11,7 @@ import torch.nn.functional as F
 
 from vdrive_eval.model.models import Models, as_tensor, policy_U, vla_predict
 from vdrive_eval.model.progress import bar_for
-from vdrive_eval.model.refine import make_refiner, refine_inputs
+from vdrive_eval.model.refine import make_refiner, navigation_command, refine_inputs
 
 
 def train_refine(cfg, data, rt, progress, models: Models, seed):
@@ -23,7 +23,7 @@ def train_refine(cfg, data, rt, progress, models: Models, seed):
     rt.broadcast(refiner)
     pred = vla_predict(models.vla, data, cfg, device)
     U = policy_U(models, data, pred, device, seed)
-    extra = refine_inputs(refiner, pred, data.ego_status, device, data.motion_speed)
+    extra = refine_inputs(refiner, pred, data.ego_status, device, data.motion_speed, navigation_command(cfg, data))
     c, target = pred["trajectory"], as_tensor(data.trajectory, device)
     model = rt.wrap(refiner)
     opt = torch.optim.Adam(refiner.parameters(), lr=rcfg["lr"])
