@@ -19,6 +19,7 @@ REPORT = REPO / "reports" / "model" / "README.md"
 STORED = REPO / "reports" / "model" / "model_vs_baselines.json"
 WORLD128 = STORED.with_name("world128.json")  # the 128-scene world (benchmarks/model_vs_baselines.py --data)
 WORLD128_TEST = STORED.with_name("world128_test.json")  # the same world's models on a held-out world (--test-data)
+NAV = STORED.with_name("navigation_command.json")  # small_nav (+ small) on the default world and the held-out one
 
 
 def _rows(block: str = "model-results") -> list[list[str]]:
@@ -58,7 +59,8 @@ def test_the_table_has_the_rows_it_should():
 BLOCKS = (("model-results", STORED, "aggregate"), ("model-results-64", STORED.with_name("larger_world.json"), "aggregate"),
           ("model-results-128", WORLD128, "aggregate"),
           ("model-results-128-default-val", WORLD128, "aggregate_default_val"),
-          ("model-results-128-test", WORLD128_TEST, "test.aggregate"))
+          ("model-results-128-test", WORLD128_TEST, "test.aggregate"),
+          ("model-results-nav", NAV, "aggregate"), ("model-results-nav-test", NAV, "test.aggregate"))
 
 
 @pytest.mark.parametrize(("row", "stored", "key"), [(r, f, k) for b, f, k in BLOCKS for r in _rows(b)],
@@ -79,11 +81,12 @@ def test_each_row_quotes_the_stored_values(row, stored, key):
 
 def test_the_readme_quotes_only_stored_mean_and_sd_pairs():
     """Every "mean ± sd" the README's model section quotes is one of the stored aggregates (the default
-    world's benchmark, the 128-scene world's, or its held-out test world's)."""
+    world's benchmark, the 128-scene world's, its held-out test world's, or the navigation-command run's)."""
     text = (REPO / "README.md").read_text(encoding="utf-8")
     section = text[text.index("## The VDRive model"):text.index("## Explorer")]
     aggregates = [*_aggregate().values(), *_aggregate(WORLD128).values(),
-                  *_aggregate(WORLD128_TEST, "test.aggregate").values()]
+                  *_aggregate(WORLD128_TEST, "test.aggregate").values(),
+                  *_aggregate(NAV).values(), *_aggregate(NAV, "test.aggregate").values()]
     pairs = {(round(s["mean"], 3), round(s["sd"], 3)) for a in aggregates
              for key, s in a.items() if isinstance(s, dict) and s.get("sd") is not None}
     quoted = [(float(m), float(s)) for m, s in re.findall(r"(\d+\.\d+) ± (\d+\.\d+)", section)]
@@ -156,8 +159,10 @@ def test_collision_gap_is_the_paired_comparison_of_the_stored_files():
 
 @pytest.mark.parametrize(("block_name", "stored", "key", "n_scenes"),
                          [("model-paired-128", WORLD128, "paired_vs_ego_mlp", 32),
-                          ("model-paired-128-test", WORLD128_TEST, "test.paired_vs_ego_mlp", 128)],
-                         ids=["val", "test"])
+                          ("model-paired-128-test", WORLD128_TEST, "test.paired_vs_ego_mlp", 128),
+                          ("model-paired-nav", NAV, "paired_vs_ego_mlp", 8),
+                          ("model-paired-nav-test", NAV, "test.paired_vs_ego_mlp", 128)],
+                         ids=["val", "test", "nav-val", "nav-test"])
 def test_the_paired_table_of_the_larger_world_is_the_stored_comparison(block_name, stored, key, n_scenes):
     """The ``model-paired-128`` block (the 128-scene world's val split) and the ``model-paired-128-test``
     block (the held-out test world) are what ``benchmarks/model_vs_baselines.py`` renders from the
@@ -192,3 +197,17 @@ def test_the_test_world_run_reproduced_the_val_rows_of_the_128_scene_world():
     assert test["synth_seed"] != doc["world"]["synth_seed"] == 0
     assert test["synth_command"] == "vdrive-eval synth --scenes 128 --seed 1 --val-fraction 1 --camera"
     assert {r["n_evaluated"] for r in doc["test"]["rows"]} == {4799}
+
+
+def test_the_navigation_command_run_is_small_nav_beside_small_on_the_held_out_world():
+    """``navigation_command.json``: main config ``small_nav`` (the sample's command for the head), ``small``
+    beside it, three seeds on the default world's val split and on the held-out world of
+    ``world128_test.json``; every row in every table of the section."""
+    doc = json.loads(NAV.read_text(encoding="utf-8"))
+    assert doc["config"]["name"] == "small_nav" and doc["config"]["refine"]["command_source"] == "navigation"
+    assert doc["extra_configs"] == ["small"] and doc["seeds"] == [0, 1, 2]
+    assert doc["world"]["synth_command"] == "vdrive-eval synth --scenes 32 --seed 0 --camera"
+    assert doc["test"]["world"] == json.loads(WORLD128_TEST.read_text(encoding="utf-8"))["test"]["world"]
+    assert {r["n_evaluated"] for r in doc["test"]["rows"]} == {4799} and {r["n_evaluated"] for r in doc["rows"]} == {303}
+    for block, key in (("model-results-nav", "aggregate"), ("model-results-nav-test", "test.aggregate")):
+        assert sorted(re.sub(r"[*`]", "", r[0]) for r in _rows(block)) == sorted(_aggregate(NAV, key)), block
