@@ -20,6 +20,7 @@ STORED = REPO / "reports" / "model" / "model_vs_baselines.json"
 WORLD128 = STORED.with_name("world128.json")  # the 128-scene world (benchmarks/model_vs_baselines.py --data)
 WORLD128_TEST = STORED.with_name("world128_test.json")  # the same world's models on a held-out world (--test-data)
 NAV = STORED.with_name("navigation_command.json")  # small_nav (+ small) on the default world and the held-out one
+NAV128 = STORED.with_name("world128_nav.json")  # the same on the 128-scene world and the held-out one
 
 
 def _rows(block: str = "model-results") -> list[list[str]]:
@@ -60,7 +61,8 @@ BLOCKS = (("model-results", STORED, "aggregate"), ("model-results-64", STORED.wi
           ("model-results-128", WORLD128, "aggregate"),
           ("model-results-128-default-val", WORLD128, "aggregate_default_val"),
           ("model-results-128-test", WORLD128_TEST, "test.aggregate"),
-          ("model-results-nav", NAV, "aggregate"), ("model-results-nav-test", NAV, "test.aggregate"))
+          ("model-results-nav", NAV, "aggregate"), ("model-results-nav-test", NAV, "test.aggregate"),
+          ("model-results-nav128", NAV128, "aggregate"), ("model-results-nav128-test", NAV128, "test.aggregate"))
 
 
 @pytest.mark.parametrize(("row", "stored", "key"), [(r, f, k) for b, f, k in BLOCKS for r in _rows(b)],
@@ -86,7 +88,8 @@ def test_the_readme_quotes_only_stored_mean_and_sd_pairs():
     section = text[text.index("## The VDRive model"):text.index("## Explorer")]
     aggregates = [*_aggregate().values(), *_aggregate(WORLD128).values(),
                   *_aggregate(WORLD128_TEST, "test.aggregate").values(),
-                  *_aggregate(NAV).values(), *_aggregate(NAV, "test.aggregate").values()]
+                  *_aggregate(NAV).values(), *_aggregate(NAV, "test.aggregate").values(),
+                  *_aggregate(NAV128).values(), *_aggregate(NAV128, "test.aggregate").values()]
     pairs = {(round(s["mean"], 3), round(s["sd"], 3)) for a in aggregates
              for key, s in a.items() if isinstance(s, dict) and s.get("sd") is not None}
     quoted = [(float(m), float(s)) for m, s in re.findall(r"(\d+\.\d+) ± (\d+\.\d+)", section)]
@@ -161,8 +164,10 @@ def test_collision_gap_is_the_paired_comparison_of_the_stored_files():
                          [("model-paired-128", WORLD128, "paired_vs_ego_mlp", 32),
                           ("model-paired-128-test", WORLD128_TEST, "test.paired_vs_ego_mlp", 128),
                           ("model-paired-nav", NAV, "paired_vs_ego_mlp", 8),
-                          ("model-paired-nav-test", NAV, "test.paired_vs_ego_mlp", 128)],
-                         ids=["val", "test", "nav-val", "nav-test"])
+                          ("model-paired-nav-test", NAV, "test.paired_vs_ego_mlp", 128),
+                          ("model-paired-nav128", NAV128, "paired_vs_ego_mlp", 32),
+                          ("model-paired-nav128-test", NAV128, "test.paired_vs_ego_mlp", 128)],
+                         ids=["val", "test", "nav-val", "nav-test", "nav128-val", "nav128-test"])
 def test_the_paired_table_of_the_larger_world_is_the_stored_comparison(block_name, stored, key, n_scenes):
     """The ``model-paired-128`` block (the 128-scene world's val split) and the ``model-paired-128-test``
     block (the held-out test world) are what ``benchmarks/model_vs_baselines.py`` renders from the
@@ -199,15 +204,17 @@ def test_the_test_world_run_reproduced_the_val_rows_of_the_128_scene_world():
     assert {r["n_evaluated"] for r in doc["test"]["rows"]} == {4799}
 
 
-def test_the_navigation_command_run_is_small_nav_beside_small_on_the_held_out_world():
-    """``navigation_command.json``: main config ``small_nav`` (the sample's command for the head), ``small``
-    beside it, three seeds on the default world's val split and on the held-out world of
-    ``world128_test.json``; every row in every table of the section."""
-    doc = json.loads(NAV.read_text(encoding="utf-8"))
+@pytest.mark.parametrize(("stored", "scenes", "n_val", "suffix"), [(NAV, 32, 303, "nav"), (NAV128, 128, 1219, "nav128")],
+                         ids=["default", "128"])
+def test_the_navigation_command_runs_are_small_nav_beside_small_on_the_held_out_world(stored, scenes, n_val, suffix):
+    """``navigation_command.json`` / ``world128_nav.json``: main config ``small_nav`` (the sample's command
+    for the head), ``small`` beside it, three seeds on the training world's val split and on the held-out
+    world of ``world128_test.json``; every row in every table of the section."""
+    doc = json.loads(stored.read_text(encoding="utf-8"))
     assert doc["config"]["name"] == "small_nav" and doc["config"]["refine"]["command_source"] == "navigation"
     assert doc["extra_configs"] == ["small"] and doc["seeds"] == [0, 1, 2]
-    assert doc["world"]["synth_command"] == "vdrive-eval synth --scenes 32 --seed 0 --camera"
+    assert doc["world"]["synth_command"] == f"vdrive-eval synth --scenes {scenes} --seed 0 --camera"
     assert doc["test"]["world"] == json.loads(WORLD128_TEST.read_text(encoding="utf-8"))["test"]["world"]
-    assert {r["n_evaluated"] for r in doc["test"]["rows"]} == {4799} and {r["n_evaluated"] for r in doc["rows"]} == {303}
-    for block, key in (("model-results-nav", "aggregate"), ("model-results-nav-test", "test.aggregate")):
-        assert sorted(re.sub(r"[*`]", "", r[0]) for r in _rows(block)) == sorted(_aggregate(NAV, key)), block
+    assert {r["n_evaluated"] for r in doc["test"]["rows"]} == {4799} and {r["n_evaluated"] for r in doc["rows"]} == {n_val}
+    for block, key in ((f"model-results-{suffix}", "aggregate"), (f"model-results-{suffix}-test", "test.aggregate")):
+        assert sorted(re.sub(r"[*`]", "", r[0]) for r in _rows(block)) == sorted(_aggregate(stored, key)), block
