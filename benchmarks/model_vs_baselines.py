@@ -22,8 +22,10 @@ Usage::
         [--test-data DIR [--test-split val]]
 
 Seeds: every seed of ``--seeds`` trains the main config (its ``seed`` key overridden), the
-ego-status MLP (its seed), the ``--extra-configs`` configs (the first ``--extra-seeds`` seeds) and
-the variants of the ``--seeded-axes`` axes; the first ``--variant-seeds`` seeds train every variant. The table gives
+ego-status MLP (its seed), the ``--extra-configs`` configs (the first ``--extra-seeds`` seeds; each
+reuses the main run's stages of that seed whose config sections are unchanged, so ``--config small_nav
+--extra-configs small`` trains one more refinement head per seed) and the variants of the
+``--seeded-axes`` axes; the first ``--variant-seeds`` seeds train every variant. The table gives
 mean +- sd over the seeds a row has (sample sd, n - 1; "-" with one seed), a second table every
 seed's numbers.
 
@@ -316,7 +318,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeded-axes", nargs="*", default=["VLA inputs"],
                     help="ablation axes whose variants train for every seed")
     ap.add_argument("--extra-configs", nargs="*", default=[],
-                    help="more configs (packaged names or files), one row each")
+                    help="more configs (packaged names or files), one row each; each reuses the main "
+                         "run's unchanged stages")
     ap.add_argument("--extra-seeds", type=int, default=None,
                     help="how many of --seeds (the first) train the --extra-configs (default: all)")
     ap.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
