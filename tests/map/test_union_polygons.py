@@ -9,8 +9,6 @@ last character, for every keyframe of the default dataset.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
@@ -58,16 +56,15 @@ def test_no_input_gives_no_polygon():
 @pytest.fixture(scope="module")
 def default_poses(tmp_path_factory):
     from vdrive_eval.synth.default import DEFAULT_VERSION, write_default_dataset  # noqa: PLC0415
+    from vdrive_eval.geometry.quaternion import quaternion_yaw  # noqa: PLC0415
     from vdrive_eval.io.files import read_json  # noqa: PLC0415
 
     root = tmp_path_factory.mktemp("default")
     write_default_dataset(root)
     tables = root / DEFAULT_VERSION
     location = read_json(tables / "log.json")[0]["location"]
-    poses = []
-    for p in read_json(tables / "ego_pose.json"):
-        w, x, y, z = p["rotation"]
-        poses.append((p["translation"][0], p["translation"][1], math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))))
+    poses = [(p["translation"][0], p["translation"][1], quaternion_yaw(p["rotation"]))
+             for p in read_json(tables / "ego_pose.json")]
     return load_map(root, location), location, poses
 
 

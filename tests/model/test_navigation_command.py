@@ -34,7 +34,7 @@ def test_packaged_small_nav_differs_from_small_in_the_command_source_only():
     assert nav_refine == small["refine"]
 
 
-def test_config_refuses_an_unknown_source_and_a_head_without_the_command(tmp_path):
+def test_config_refuses_an_unknown_source_and_a_head_without_the_command():
     with pytest.raises(InputError, match="refine.command_source' is 'route': expected vla, navigation"):
         pipeline.load_config("tiny", {"refine": {"command_source": "route"}})
     with pytest.raises(InputError, match="'refine.model.command' is false"):
