@@ -53,6 +53,10 @@ def _encodings(good: bytes) -> dict[str, tuple[bytes, str]]:
         "pickle": (pickle.dumps({"a": 1}, protocol=4), "pickle"),
         "utf-16": (text.encode("utf-16"), "UTF-16"),
         "utf-16-le without BOM": (text.encode("utf-16-le"), "UTF-16"),
+        "utf-32": (text.encode("utf-32"), "UTF-32"),
+        "utf-32-be without BOM": (text.encode("utf-32-be"), "UTF-32"),
+        # NUL bytes in the first four, but no text in any encoding: binary, not "UTF-16"
+        "binary with NUL": (b"\x07\x00\x00\x01" + bytes(range(256)), "binary data (a NUL byte at offset 1)"),
         "utf-8 BOM": (b"\xef\xbb\xbf" + good, "byte-order mark"),
         "stray 0xff": (good[:5] + b"\xff" + good[5:], "0xff"),
         "zip": (b"PK\x03\x04" + b"\0" * 40, "zip"),

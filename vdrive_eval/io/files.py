@@ -40,6 +40,30 @@ def describe_binary(head: bytes) -> str | None:
     return None
 
 
+#: UTF-32 before UTF-16: a UTF-32-LE text starts with the UTF-16-LE byte-order mark too
+_WIDE_ENCODINGS = ("utf-32", "utf-16", "utf-32-le", "utf-32-be", "utf-16-le", "utf-16-be")
+
+
+def wide_text_encoding(data: bytes) -> str | None:
+    """The UTF-16 / UTF-32 encoding that ``data`` is text in, else None.
+
+    Decided on the first 4 KiB: a byte-order mark, or (without one) the first encoding in which they
+    decode to printable text or whitespace. Binary data that merely contain NUL bytes (a checkpoint,
+    an image) decode to control characters or not at all, so they are not taken for text."""
+    import codecs
+
+    head = data[:4096]
+    boms = (codecs.BOM_UTF32_LE, codecs.BOM_UTF32_BE, codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)
+    for enc in _WIDE_ENCODINGS if head.startswith(boms) else _WIDE_ENCODINGS[2:]:
+        try:
+            text = codecs.getincrementaldecoder(enc)().decode(head, final=False)
+        except UnicodeDecodeError:
+            continue
+        if text and all(ch.isprintable() or ch in "\t\n\r" for ch in text.lstrip("\ufeff")):
+            return enc
+    return None
+
+
 def require_file(path: str | os.PathLike, what: str = "a file") -> Path:
     """``path`` as a Path when it is an existing file; else InputError ``file not found`` or
     ``is a folder, expected <what>`` (``what`` with its article: "a route XML file")."""
@@ -55,8 +79,8 @@ def read_text(path: str | os.PathLike, what: str = "JSON") -> str:
     """The UTF-8 text of ``path``, raising InputError (naming the file) for anything that is not:
 
     a missing file or a folder, a binary file (a pickle gets a hint to use ``--input-format``),
-    UTF-16/UTF-32 text (by its byte-order mark or its NUL bytes), or bytes that are not UTF-8
-    (the offset of the first one is given). A UTF-8 byte-order mark is refused too: JSON (RFC 8259)
+    UTF-16/UTF-32 text (:func:`wide_text_encoding`), other data with NUL bytes (binary; the offset of
+    the first NUL is given), or bytes that are not UTF-8 (the offset of the first one is given). A UTF-8 byte-order mark is refused too: JSON (RFC 8259)
     forbids it, and silently stripping it would accept a file other tools reject.
     """
     path = require_file(path, f"a {what} file")
@@ -67,8 +91,12 @@ def read_text(path: str | os.PathLike, what: str = "JSON") -> str:
     binary = describe_binary(data[:8])
     if binary is not None:
         raise input_error(f"is not a {what} file: it looks like {binary}", path)
-    if data.startswith((b"\xff\xfe", b"\xfe\xff")) or (len(data) >= 2 and b"\x00" in data[:4]):
-        raise input_error(f"is UTF-16 or UTF-32 text; {what} must be UTF-8 (re-save it as UTF-8)", path)
+    wide = wide_text_encoding(data) if data.startswith((b"\xff\xfe", b"\xfe\xff")) or b"\x00" in data[:4] else None
+    if wide is not None:
+        name = wide.upper().removesuffix("-LE").removesuffix("-BE")
+        raise input_error(f"is {name} text; {what} must be UTF-8 (re-save it as UTF-8)", path)
+    if b"\x00" in data:
+        raise input_error(f"is not a {what} file: it holds binary data (a NUL byte at offset {data.index(0)})", path)
     if data.startswith(b"\xef\xbb\xbf"):
         raise input_error(f"starts with a UTF-8 byte-order mark, which {what} does not allow "
                           "(re-save it as UTF-8 without BOM)", path)
