@@ -405,10 +405,19 @@ def main(argv: list[str] | None = None) -> int:
         score("ego-status MLP", mlp.predict(gt_val), time.perf_counter() - t, seed,
               None if gt_test is None else mlp.predict(gt_test))
 
-    train_data = load_model_data(data_dir, "train")
-    val_data = load_model_data(data_dir, "val")
+    from vdrive_eval.synth.camera import load_camera_world
+
+    # the camera sweeps are read only when a config to be trained stacks them (a third of the memory)
+    base_cfg = pipeline.load_config(args.config)
+    configs = [base_cfg, *(pipeline.load_config(c) for c in args.extra_configs)]
+    if args.variants == "all":
+        configs += [pipeline.load_config(args.config, overrides) for *_, overrides in variants(base_cfg)]
+    sweeps = any(c["data"]["camera_sweep"] for c in configs)
+    camera = load_camera_world(data_dir, version, images=False)  # one read for the train and val splits
+    train_data = load_model_data(data_dir, "train", sweeps=sweeps, world=camera)
+    val_data = load_model_data(data_dir, "val", sweeps=sweeps, world=camera)
     if test_dir is not None:
-        test_data = load_model_data(test_dir, args.test_split)
+        test_data = load_model_data(test_dir, args.test_split, sweeps=sweeps)
     resumed = []  # runs resumed entirely from --work (their time is the stored one)
 
     for seed in args.seeds:
@@ -449,7 +458,6 @@ def main(argv: list[str] | None = None) -> int:
     if sorted(map(str, default.tokens)) != sorted(map(str, gt_val.tokens)):
         gt_path = args.predictions_dir / "groundtruth_val.json"
         write_groundtruth(build_groundtruth(data_dir, version, split="val", frame="ego"), gt_path)
-    base_cfg = pipeline.load_config(args.config)
     main_name = f"VDRive ({base_cfg['name']})"
     spec_rows, main_file = [], None
     for k, seed in enumerate(args.seeds):

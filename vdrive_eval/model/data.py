@@ -205,7 +205,7 @@ def reward_fn_for(data: ModelData) -> RewardFn:
     return data.extras.get("reward_fn", proxy_reward)
 
 
-def load_model_data(data_dir: str, split: str) -> ModelData:
+def load_model_data(data_dir: str, split: str, sweeps: bool = True, world=None) -> ModelData:
     """One split of a dataset folder written by ``vdrive-eval synth --camera`` (scenes whose split is
     ``split``; ``all`` takes every scene), read with :func:`vdrive_eval.synth.camera.load_camera_world`.
 
@@ -218,6 +218,13 @@ def load_model_data(data_dir: str, split: str) -> ModelData:
     previous sample (0 at a scene's start; no future information). ``extras`` keeps the camera world
     and each sample's row in it (``rows``) for the rewards. On the train split, samples whose 6 future
     steps are not all valid are dropped (their targets are unknown); other splits keep every sample.
+
+    ``sweeps=False`` leaves the camera sweeps unread (``sweep_image`` None): a configuration without
+    ``data.camera_sweep`` never looks at them, and they are two of a sample's six image-sized arrays
+    (the keyframe, the risky frame, their sweeps and their segmentations), so a large world takes
+    about a third less memory. ``world``: the camera world of ``data_dir`` when the caller has read it
+    already (:func:`vdrive_eval.synth.camera.load_camera_world`, ``images=False``), e.g. for its train
+    and val splits; it is read otherwise.
 
     ``data_dir`` may also be ``random:N`` or ``random:N:SEED`` (:func:`random_model_data`, a
     development source; ``split`` ``val`` uses seed + 1).
@@ -237,7 +244,8 @@ def load_model_data(data_dir: str, split: str) -> ModelData:
 
     root = Path(data_dir)
     version = find_camera_version(root)
-    world = load_camera_world(root, version, images=False)
+    if world is None:
+        world = load_camera_world(root, version, images=False)
     a = world.arrays
     rows = np.arange(len(world)) if split == "all" else np.flatnonzero(a["split"] == split)
     if len(rows) == 0:
@@ -249,9 +257,9 @@ def load_model_data(data_dir: str, split: str) -> ModelData:
 
     hw = (int(world.index["height"]), int(world.index["width"]))
     image = np.stack([decode_png(image_path(root, f), hw) for f in a["image_files"][rows]]).transpose(0, 3, 1, 2)
-    sweeps = None  # the camera sweeps, where the world has them (``data.camera_sweep`` stacks them)
-    if "sweep_files" in a:
-        sweeps = (np.stack([decode_png(image_path(root, f), hw) for f in a["sweep_files"][rows]])
+    sweep_arrays = None  # the camera sweeps, where the world has them (``data.camera_sweep`` stacks them)
+    if sweeps and "sweep_files" in a:
+        sweep_arrays = (np.stack([decode_png(image_path(root, f), hw) for f in a["sweep_files"][rows]])
                   .transpose(0, 3, 1, 2).astype(np.float32) / 255.0,
                   a["risky_sweep_rgb"][rows].transpose(0, 3, 1, 2).astype(np.float32) / 255.0)
     has_prev = a["prev_index"][rows] >= 0
@@ -279,7 +287,8 @@ def load_model_data(data_dir: str, split: str) -> ModelData:
                 "source": f"{root} ({version}, {split})"},
         # past frames: the previous sample's position in this split (-1 at a scene's start or not kept)
         prev_index=np.where(has_prev, remap[prev], -1), has_prev=has_prev,
-        sweep_image=None if sweeps is None else sweeps[0], risky_sweep_image=None if sweeps is None else sweeps[1])
+        sweep_image=None if sweep_arrays is None else sweep_arrays[0],
+        risky_sweep_image=None if sweep_arrays is None else sweep_arrays[1])
     return data
 
 

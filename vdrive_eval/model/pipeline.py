@@ -59,7 +59,7 @@ def train_command(config: str, data_dir: str, out: str, device: str = "auto", pr
                   log: Callable[[str], None] | None = None, reuse_from: str | None = None) -> dict:
     """``vdrive-eval train``: load the config and the train split, train every stage into ``out``."""
     cfg = load_config(config)
-    data = load_model_data(data_dir, "train")
+    data = load_model_data(data_dir, "train", sweeps=cfg["data"]["camera_sweep"])
     summary = train(cfg, data, out, device=device, progress=progress, log=log, reuse_from=reuse_from)
     summary["config"] = cfg["name"]
     return summary
@@ -70,7 +70,7 @@ def run_command(checkpoint: str, data_dir: str, split: str, out: str, device: st
 
     Every checkpoint of the run is read and checked before the data are."""
     loaded = load_run(checkpoint, device)
-    data = load_model_data(data_dir, split)
+    data = load_model_data(data_dir, split, sweeps=loaded.cfg["data"]["camera_sweep"])
     blob = predictions_file(loaded, data, device)
     blob["meta"]["data"] = {"dir": str(data_dir), "split": split}
     write_json_atomic(out, blob)

@@ -27,7 +27,7 @@ def predict_for_groundtruth(run_dir: str | os.PathLike, gt, device: str = "cpu")
     data_dir = loaded.info.get("data_dir")
     if not data_dir:
         raise input_error("records no dataset folder (trained on generated data); use `vdrive-eval run`", run.path)
-    data = load_model_data(data_dir, "all")
+    data = load_model_data(data_dir, "all", sweeps=loaded.cfg["data"]["camera_sweep"])
     where = {t: i for i, t in enumerate(data.tokens)}
     tokens = [str(t) for t in gt.tokens]
     missing = [t for t in tokens if t not in where]
