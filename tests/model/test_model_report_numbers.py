@@ -21,6 +21,7 @@ WORLD128 = STORED.with_name("world128.json")  # the 128-scene world (benchmarks/
 WORLD128_TEST = STORED.with_name("world128_test.json")  # the same world's models on a held-out world (--test-data)
 NAV = STORED.with_name("navigation_command.json")  # small_nav (+ small) on the default world and the held-out one
 NAV128 = STORED.with_name("world128_nav.json")  # the same on the 128-scene world and the held-out one
+NAV256 = STORED.with_name("world256_nav.json")  # the same on a 256-scene world (224 train scenes)
 
 
 def _rows(block: str = "model-results") -> list[list[str]]:
@@ -62,7 +63,8 @@ BLOCKS = (("model-results", STORED, "aggregate"), ("model-results-64", STORED.wi
           ("model-results-128-default-val", WORLD128, "aggregate_default_val"),
           ("model-results-128-test", WORLD128_TEST, "test.aggregate"),
           ("model-results-nav", NAV, "aggregate"), ("model-results-nav-test", NAV, "test.aggregate"),
-          ("model-results-nav128", NAV128, "aggregate"), ("model-results-nav128-test", NAV128, "test.aggregate"))
+          ("model-results-nav128", NAV128, "aggregate"), ("model-results-nav128-test", NAV128, "test.aggregate"),
+          ("model-results-nav256", NAV256, "aggregate"), ("model-results-nav256-test", NAV256, "test.aggregate"))
 
 
 @pytest.mark.parametrize(("row", "stored", "key"), [(r, f, k) for b, f, k in BLOCKS for r in _rows(b)],
@@ -89,7 +91,8 @@ def test_the_readme_quotes_only_stored_mean_and_sd_pairs():
     aggregates = [*_aggregate().values(), *_aggregate(WORLD128).values(),
                   *_aggregate(WORLD128_TEST, "test.aggregate").values(),
                   *_aggregate(NAV).values(), *_aggregate(NAV, "test.aggregate").values(),
-                  *_aggregate(NAV128).values(), *_aggregate(NAV128, "test.aggregate").values()]
+                  *_aggregate(NAV128).values(), *_aggregate(NAV128, "test.aggregate").values(),
+                  *_aggregate(NAV256).values(), *_aggregate(NAV256, "test.aggregate").values()]
     pairs = {(round(s["mean"], 3), round(s["sd"], 3)) for a in aggregates
              for key, s in a.items() if isinstance(s, dict) and s.get("sd") is not None}
     quoted = [(float(m), float(s)) for m, s in re.findall(r"(\d+\.\d+) ± (\d+\.\d+)", section)]
@@ -166,8 +169,11 @@ def test_collision_gap_is_the_paired_comparison_of_the_stored_files():
                           ("model-paired-nav", NAV, "paired_vs_ego_mlp", 8),
                           ("model-paired-nav-test", NAV, "test.paired_vs_ego_mlp", 128),
                           ("model-paired-nav128", NAV128, "paired_vs_ego_mlp", 32),
-                          ("model-paired-nav128-test", NAV128, "test.paired_vs_ego_mlp", 128)],
-                         ids=["val", "test", "nav-val", "nav-test", "nav128-val", "nav128-test"])
+                          ("model-paired-nav128-test", NAV128, "test.paired_vs_ego_mlp", 128),
+                          ("model-paired-nav256", NAV256, "paired_vs_ego_mlp", 32),
+                          ("model-paired-nav256-test", NAV256, "test.paired_vs_ego_mlp", 128)],
+                         ids=["val", "test", "nav-val", "nav-test", "nav128-val", "nav128-test", "nav256-val",
+                              "nav256-test"])
 def test_the_paired_table_of_the_larger_world_is_the_stored_comparison(block_name, stored, key, n_scenes):
     """The ``model-paired-128`` block (the 128-scene world's val split) and the ``model-paired-128-test``
     block (the held-out test world) are what ``benchmarks/model_vs_baselines.py`` renders from the
@@ -204,17 +210,46 @@ def test_the_test_world_run_reproduced_the_val_rows_of_the_128_scene_world():
     assert {r["n_evaluated"] for r in doc["test"]["rows"]} == {4799}
 
 
-@pytest.mark.parametrize(("stored", "scenes", "n_val", "suffix"), [(NAV, 32, 303, "nav"), (NAV128, 128, 1219, "nav128")],
-                         ids=["default", "128"])
-def test_the_navigation_command_runs_are_small_nav_beside_small_on_the_held_out_world(stored, scenes, n_val, suffix):
-    """``navigation_command.json`` / ``world128_nav.json``: main config ``small_nav`` (the sample's command
-    for the head), ``small`` beside it, three seeds on the training world's val split and on the held-out
-    world of ``world128_test.json``; every row in every table of the section."""
+@pytest.mark.parametrize(("stored", "synth", "n_val", "suffix"),
+                         [(NAV, "--scenes 32 --seed 0", 303, "nav"), (NAV128, "--scenes 128 --seed 0", 1219, "nav128"),
+                          (NAV256, "--scenes 256 --seed 0 --val-fraction 0.125", 1207, "nav256")],
+                         ids=["default", "128", "256"])
+def test_the_navigation_command_runs_are_small_nav_beside_small_on_the_held_out_world(stored, synth, n_val, suffix):
+    """``navigation_command.json`` / ``world128_nav.json`` / ``world256_nav.json``: main config ``small_nav``
+    (the sample's command for the head), ``small`` beside it, three seeds on the training world's val split
+    and on the held-out world of ``world128_test.json``; every row in every table of the section."""
     doc = json.loads(stored.read_text(encoding="utf-8"))
     assert doc["config"]["name"] == "small_nav" and doc["config"]["refine"]["command_source"] == "navigation"
     assert doc["extra_configs"] == ["small"] and doc["seeds"] == [0, 1, 2]
-    assert doc["world"]["synth_command"] == f"vdrive-eval synth --scenes {scenes} --seed 0 --camera"
+    assert doc["world"]["synth_command"] == f"vdrive-eval synth {synth} --camera"
     assert doc["test"]["world"] == json.loads(WORLD128_TEST.read_text(encoding="utf-8"))["test"]["world"]
     assert {r["n_evaluated"] for r in doc["test"]["rows"]} == {4799} and {r["n_evaluated"] for r in doc["rows"]} == {n_val}
     for block, key in ((f"model-results-{suffix}", "aggregate"), (f"model-results-{suffix}-test", "test.aggregate")):
         assert sorted(re.sub(r"[*`]", "", r[0]) for r in _rows(block)) == sorted(_aggregate(stored, key)), block
+
+
+def test_the_scaling_sentence_quotes_the_three_held_out_runs():
+    """The "How it scales" bullet of the 256-scene section: for each of the default (767 train samples),
+    128-scene and 256-scene runs, ``small_nav``'s held-out collision minus the ego-status MLP's (means over
+    the seeds), the MLP's and ``small_nav``'s means, in the stored order; and the 256-scene run's per-seed
+    paired differences with their p range."""
+    text = REPORT.read_text(encoding="utf-8")
+    bullet = text[text.index("* **How it scales**"):]
+    bullet = bullet[:bullet.index("\n* ")]
+    docs = [json.loads(p.read_text(encoding="utf-8")) for p in (NAV, NAV128, NAV256)]
+    diffs, mlp, nav = [], [], []
+    for doc in docs:
+        agg = {a["method"]: a["collision_avg_pct"]["mean"] for a in doc["test"]["aggregate"]}
+        n, m = agg["VDRive (small_nav)"], agg["ego-status MLP"]
+        diffs.append(f"{n - m:+.3f} % " + ("trained on" if not diffs else "on") + f" {doc['train_samples']}")
+        mlp.append(f"{m:.3f}")
+        nav.append(f"{n:.3f}")
+    flat = " ".join(bullet.split())
+    assert f"{diffs[0]} samples, {diffs[1]}, {diffs[2]};" in flat, flat
+    assert f"the MLP levels off ({', '.join(mlp)} %)" in flat and f"keeps falling ({', '.join(nav)} %)" in flat
+    paired = _stored(NAV256, "test.paired_vs_ego_mlp")
+    cols = [p["collision_avg_pct"] for p in paired]
+    section = " ".join(text[text.index("### With nine times the data"):].split())
+    ps = sorted(c["p_value"] for c in cols)
+    shown = ", ".join(f"{c['diff_b_minus_a']:+.3f}" for c in cols)
+    assert f"(held out: {shown} %, p {ps[0]:.2f}-{ps[-1]:.2f})" in section, section[:2000]
