@@ -80,8 +80,9 @@ def read_text(path: str | os.PathLike, what: str = "JSON") -> str:
 
     a missing file or a folder, a binary file (a pickle gets a hint to use ``--input-format``),
     UTF-16/UTF-32 text (:func:`wide_text_encoding`), other data with NUL bytes (binary; the offset of
-    the first NUL is given), or bytes that are not UTF-8 (the offset of the first one is given). A UTF-8 byte-order mark is refused too: JSON (RFC 8259)
-    forbids it, and silently stripping it would accept a file other tools reject.
+    the first NUL is given), or bytes that are not UTF-8 (the offset of the first one is given). A
+    UTF-8 byte-order mark is refused too: JSON (RFC 8259) forbids it, and silently stripping it would
+    accept a file other tools reject.
     """
     path = require_file(path, f"a {what} file")
     try:

@@ -260,8 +260,8 @@ def load_model_data(data_dir: str, split: str, sweeps: bool = True, world=None) 
     sweep_arrays = None  # the camera sweeps, where the world has them (``data.camera_sweep`` stacks them)
     if sweeps and "sweep_files" in a:
         sweep_arrays = (np.stack([decode_png(image_path(root, f), hw) for f in a["sweep_files"][rows]])
-                  .transpose(0, 3, 1, 2).astype(np.float32) / 255.0,
-                  a["risky_sweep_rgb"][rows].transpose(0, 3, 1, 2).astype(np.float32) / 255.0)
+                        .transpose(0, 3, 1, 2).astype(np.float32) / 255.0,
+                        a["risky_sweep_rgb"][rows].transpose(0, 3, 1, 2).astype(np.float32) / 255.0)
     has_prev = a["prev_index"][rows] >= 0
     prev = np.where(has_prev, a["prev_index"][rows], rows)  # own row only where masked out below
     speed = a["speed_mps"].astype(np.float32)
