@@ -18,7 +18,7 @@ import pytest
 from tests.conftest import data_path
 from vdrive_eval.io.groundtruth import groundtruth_from_dict
 from vdrive_eval.io.nuscenes import build_groundtruth
-from vdrive_eval.io.nuscenes_map import MAP_HALF_M, SLIVER_WIDTH_M, NuScenesMap, float32_pose, map_path
+from vdrive_eval.io.nuscenes_map import MAP_HALF_M, SLIVER_WIDTH_M, NuScenesMap, _polygons_of, float32_pose, map_path
 
 nusc_map = pytest.importorskip("nuscenes.map_expansion.map_api", reason="nuscenes-devkit is not installed")
 nuscenes = pytest.importorskip("nuscenes.nuscenes", reason="nuscenes-devkit is not installed")
@@ -52,10 +52,6 @@ def setup(request, tmp_path_factory):
     return nusc, gt, poses
 
 
-def _polygons(geom) -> list:
-    return [g for g in getattr(geom, "geoms", [geom]) if g.geom_type == "Polygon" and not g.is_empty]
-
-
 def _devkit(location, root=ROOT):
     m = nusc_map.NuScenesMap(dataroot=str(root), map_name=location)
     return m, nusc_map.NuScenesMapExplorer(m)
@@ -81,7 +77,7 @@ def test_drivable_area_and_dividers_equal_the_devkit(setup):
         # dropped): every piece of the difference is a strip narrower than SLIVER_WIDTH_M
         diff = ours.symmetric_difference(dk)
         assert diff.area < 1e-3, gt.tokens[i]
-        for piece in _polygons(diff):
+        for piece in _polygons_of(diff):
             assert 2 * piece.area / piece.length < SLIVER_WIDTH_M, (gt.tokens[i], piece.wkt[:80])
         for layer in ("lane_divider", "road_divider"):
             dk_lines = explorer._get_layer_line(patch, math.degrees(yaw), layer)

@@ -4,6 +4,7 @@ configuration without ``data.camera_sweep`` predicts the same from data read eit
 
 from __future__ import annotations
 
+import json
 from dataclasses import fields
 
 import numpy as np
@@ -65,7 +66,5 @@ def test_a_config_without_camera_sweep_predicts_the_same_from_lean_data(world, t
     assert full and pipeline.predict(loaded, load_model_data(world, "val", sweeps=False)) == full
     # and `vdrive-eval run` (which reads the data without sweeps for this run) writes those predictions
     pipeline.run_command(str(out), str(world), "val", str(tmp_path / "p.json"))
-    import json
-
     written = json.loads((tmp_path / "p.json").read_text())["predictions"]
     assert written == json.loads(json.dumps(full))
