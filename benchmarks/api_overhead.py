@@ -8,8 +8,9 @@ agents each, 6 steps) already in memory, in one run, alternating A B A B ... (--
   ``--batch`` samples (numpy float64, or CPU float32 torch tensors with ``--torch``; the batches are
   cut before timing, as a model hands them over), then ``compute()``.
 
-CPU time (``time.process_time``) of each, the median of each, and their ratio: the figure a
-reader should take (wall times on a shared machine move with its load). The summaries of A and B
+CPU time (``time.process_time``) of each, the median of each, and the median of the ratios B / A of
+each B to the A run just before it: the figure a reader should take (wall times on a shared machine
+move with its load, and a pair shares the load of its moment). The summaries of A and B
 are checked to be equal. Writes a Markdown table to --out (default benchmarks/results/api_overhead.md).
 
     python benchmarks/api_overhead.py [--samples 6019] [--agents 40] [--repeat 5] [--batch 1 --batch 64]
@@ -100,16 +101,18 @@ def main(argv: list[str] | None = None) -> None:
                     keep = ("metrics", "per_step", "by_command", "n_evaluated", "excluded")
                     assert {k: a.summary[k] for k in keep} == {k: b.summary[k] for k in keep}
                 ma, mb = statistics.median(a_times), statistics.median(b_times)
-                rows.append(f"| `{proto}` | {batch} | {kind} | {len(updates)} | {ma:.3f} s | {mb:.3f} s | {mb / ma:.2f}x |")
+                # each B against the A just before it (the same load on a shared machine), then the median
+                ratio = statistics.median(b / a for a, b in zip(a_times, b_times))
+                rows.append(f"| `{proto}` | {batch} | {kind} | {len(updates)} | {ma:.3f} s | {mb:.3f} s | {ratio:.2f}x |")
                 print(rows[-1], flush=True)
 
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     text = "\n".join([
         f"{args.samples:,} samples, {args.agents} agents each, 6 steps, in memory; CPU time, median of "
-        f"{args.repeat} runs alternating A and B, on {os.cpu_count()} CPU cores, load average {load:.1f} at the end "
-        f"(`python benchmarks/api_overhead.py`, which writes this table).",
+        f"{args.repeat} runs alternating A and B (B / A: the median of each B over the A just before it), on {os.cpu_count()} CPU cores, load average {load:.1f} at the end "
+        f"(`python benchmarks/api_overhead.py{' --torch' if args.torch else ''}`, which writes this table).",
         "",
-        "| protocol | batch | input | updates | A: one `evaluate` | B: `OpenLoopMetric` updates + `compute` | B / A |",
+        "| protocol | batch | input | updates | A: one `evaluate` | B: `OpenLoopMetric` updates + `compute` | B / A (paired) |",
         "| --- | ---: | --- | ---: | ---: | ---: | ---: |",
         *rows,
         ""])

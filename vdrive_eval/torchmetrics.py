@@ -93,7 +93,7 @@ class OpenLoopMetric(Metric):
         n = len(batch.tokens)
         self.rows.append(torch.as_tensor([plain._index[t] for t in batch.tokens], dtype=torch.int64, device=self.device))
         self.trajectories.append(torch.as_tensor(batch.trajectory, dtype=torch.float64, device=self.device))
-        self.headings.append(torch.as_tensor(batch.heading, dtype=torch.float64, device=self.device))
+        self.headings.append(torch.as_tensor(batch.headings(), dtype=torch.float64, device=self.device))
         self.origins.append(torch.as_tensor([[rank, plain._updates]] * n, dtype=torch.int64,
                                             device=self.device).reshape(n, 2))
 

@@ -401,3 +401,33 @@ def test_pdm_protocol_streamed_equals_evaluate(batch):
     assert_close(without_origin(result.summary), without_origin(expected.summary))
     assert result.metrics == expected.metrics
 
+
+
+# ----------------------------------------------------------------------------- the plausibility check's fast path
+
+from vdrive_eval.api.metric import _plausible  # noqa: E402
+from vdrive_eval.io.files import MAX_ABS_VALUE  # noqa: E402
+
+
+def _elementwise(values: np.ndarray) -> bool:
+    return bool(np.all(np.isfinite(values)) and np.all(np.abs(values) <= MAX_ABS_VALUE))
+
+
+@pytest.mark.parametrize("fill, expected", [
+    (0.0, True), (MAX_ABS_VALUE, True), (-MAX_ABS_VALUE, True), (0.9 * MAX_ABS_VALUE, True),
+    (np.nextafter(MAX_ABS_VALUE, np.inf), False), (-np.inf, False), (np.nan, False), (1e200, False)])
+def test_plausible_at_the_bound(fill, expected):
+    """Every value at the bound (far past the dot product's fast threshold) passes; one ulp over, or a
+    NaN, fails, in a batch of 64 and as the only odd value of an otherwise small batch."""
+    assert _plausible(np.full((64, 6, 2), fill)) is expected
+    one = np.zeros((3, 6, 2))
+    one[2, 5, 1] = fill
+    assert _plausible(one) is expected
+
+
+@given(st.lists(st.sampled_from([0.0, 1.5, -40.0, MAX_ABS_VALUE / 2, MAX_ABS_VALUE, -MAX_ABS_VALUE,
+                                 np.nextafter(MAX_ABS_VALUE, np.inf), 3e7, np.inf, np.nan]), min_size=1, max_size=24))
+@settings(max_examples=300)
+def test_plausible_equals_the_elementwise_check(values):
+    arr = np.asarray(values, dtype=np.float64)
+    assert _plausible(arr) == _elementwise(arr)

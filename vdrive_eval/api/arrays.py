@@ -25,12 +25,10 @@ def to_numpy(value: Any, source: str, field: str) -> np.ndarray:
     """
     torch = sys.modules.get("torch")
     if torch is not None and isinstance(value, torch.Tensor):
-        t = value.detach()
-        if t.dtype == torch.bfloat16:
-            t = t.to(torch.float32)
+        t = value.detach().to(torch.float32) if value.dtype == torch.bfloat16 else value
         try:
-            return t.cpu().numpy()
-        except (TypeError, RuntimeError) as exc:  # quantized or meta tensors, dtypes numpy lacks
+            return t.numpy(force=True)  # detached, on the CPU, conjugate and negative bits resolved
+        except (TypeError, RuntimeError, NotImplementedError) as exc:  # quantized or meta tensors, dtypes numpy lacks
             raise input_error(f"is a tensor of dtype {t.dtype} on {t.device} that cannot be read as numbers "
                               f"({str(exc).splitlines()[0]})", source, field=field) from None
     if isinstance(value, np.ndarray):
@@ -43,6 +41,8 @@ def to_numpy(value: Any, source: str, field: str) -> np.ndarray:
 
 def token_list(tokens: Any, source: str) -> list[str]:
     """``tokens`` (a list, tuple or 1-D array of sample tokens) as a list of str; anything else is refused."""
+    if type(tokens) is list and all(type(t) is str for t in tokens):  # the usual case, decided at once
+        return list(tokens)
     if isinstance(tokens, str):
         raise input_error("expected a sequence of sample tokens, got one string (wrap it in a list)", source,
                           field="tokens")

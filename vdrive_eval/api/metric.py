@@ -42,13 +42,25 @@ DUPLICATE_TOLERANCE = 1e-3
 
 
 class _Batch:
-    """One validated update: tokens [B], trajectories [B, T, 2] and headings [B, T] (NaN: none) as float64
-    copies, and the update each row came from (for messages)."""
+    """One validated update: tokens [B], trajectories [B, T, 2] and headings [B, T] (None: the update gave
+    none, NaN throughout) as float64 copies, and the update each row came from (for messages)."""
 
     __slots__ = ("tokens", "trajectory", "heading", "origin")
 
-    def __init__(self, tokens: list[str], trajectory: np.ndarray, heading: np.ndarray, origin: list[str]):
+    def __init__(self, tokens: list[str], trajectory: np.ndarray, heading: np.ndarray | None, origin: list[str]):
         self.tokens, self.trajectory, self.heading, self.origin = tokens, trajectory, heading, origin
+
+    def headings(self) -> np.ndarray:
+        """[B, T] headings, NaN where none was given."""
+        if self.heading is None:
+            return np.full(self.trajectory.shape[:2], np.nan)
+        return self.heading
+
+    def rows(self, idx: list[int]) -> "_Batch":
+        """The rows ``idx`` of this batch."""
+        at = np.asarray(idx, dtype=np.int64)
+        return _Batch([self.tokens[i] for i in idx], self.trajectory[at],
+                      None if self.heading is None else self.heading[at], [self.origin[i] for i in idx])
 
 
 class _State:
@@ -66,6 +78,22 @@ class _State:
     def add(self, batch: _Batch, tolerance: float, source: str) -> None:
         """Add ``batch``; a row repeating a sample already held (or earlier in the batch) within
         ``tolerance`` is dropped, one that differs raises and nothing is added."""
+        where, toks = self.where, batch.tokens
+        if not toks:
+            return
+        if (toks[0] in where if len(toks) == 1 else len(set(toks)) < len(toks) or any(map(where.__contains__, toks))):
+            batch = self._distinct(batch, tolerance, source)
+            if batch is None:
+                return
+            toks = batch.tokens
+        k = len(self.parts)
+        self.parts.append(batch)
+        for row, tok in enumerate(toks):
+            where[tok] = (k, row)
+        self.tokens.extend(toks)
+
+    def _distinct(self, batch: _Batch, tolerance: float, source: str) -> "_Batch | None":
+        """The rows of ``batch`` not held yet (None if none), each repeat checked against its first copy."""
         keep: list[int] = []
         first: dict[str, int] = {}
         for i, tok in enumerate(batch.tokens):
@@ -79,23 +107,32 @@ class _State:
                 first[tok] = i
                 keep.append(i)
         if not keep:
-            return
-        if len(keep) < len(batch.tokens):
-            idx = np.asarray(keep, dtype=np.int64)
-            batch = _Batch([batch.tokens[i] for i in keep], batch.trajectory[idx], batch.heading[idx],
-                           [batch.origin[i] for i in keep])
-        k = len(self.parts)
-        self.parts.append(batch)
-        for row, tok in enumerate(batch.tokens):
-            self.where[tok] = (k, row)
-        self.tokens.extend(batch.tokens)
+            return None
+        return batch if len(keep) == len(batch.tokens) else batch.rows(keep)
 
     def arrays(self) -> tuple[list[str], np.ndarray, np.ndarray, list[str]]:
         """(tokens [K], trajectories [K, T, 2], headings [K, T], origins [K]) in the order first seen."""
         if not self.parts:
             return [], np.zeros((0, self.horizon, 2)), np.zeros((0, self.horizon)), []
-        return (list(self.tokens), np.concatenate([p.trajectory for p in self.parts]),
-                np.concatenate([p.heading for p in self.parts]), [o for p in self.parts for o in p.origin])
+        traj = np.concatenate([p.trajectory for p in self.parts])
+        if all(p.heading is None for p in self.parts):
+            head = np.full(traj.shape[:2], np.nan)
+        else:
+            head = np.concatenate([p.headings() for p in self.parts])
+        return list(self.tokens), traj, head, [o for p in self.parts for o in p.origin]
+
+
+#: below this sum of squares every value is within MAX_ABS_VALUE, rounding included (a quarter of the bound)
+_FAST_SUM_SQUARES = (MAX_ABS_VALUE / 2.0) ** 2
+
+
+def _plausible(values: np.ndarray) -> bool:
+    """Every value finite and within ``MAX_ABS_VALUE``, as a predictions file requires. One dot product
+    decides for every plausible batch (NaN and infinity make it NaN or infinite, which fails the
+    comparison); the element-wise check runs only when it cannot."""
+    if np.vdot(values, values) <= _FAST_SUM_SQUARES:
+        return True
+    return bool(np.abs(values).max(initial=0.0) <= MAX_ABS_VALUE)
 
 
 def _check_same(tok: str, a: _Batch, i: int, b: _Batch, j: int, tolerance: float, source: str) -> None:
@@ -105,7 +142,8 @@ def _check_same(tok: str, a: _Batch, i: int, b: _Batch, j: int, tolerance: float
         raise input_error(f"two different trajectories for one sample: {a.origin[i]}'s differs from {b.origin[j]}'s by "
                           f"up to {d:.6g} m (a sample repeated, e.g. by DistributedSampler's padding, must be "
                           f"predicted alike, within {tolerance:g} m)", source, f"prediction '{tok}'", "trajectory")
-    ha, hb = a.heading[i], b.heading[j]
+    ha = np.full(a.trajectory.shape[1], np.nan) if a.heading is None else a.heading[i]
+    hb = np.full(b.trajectory.shape[1], np.nan) if b.heading is None else b.heading[j]
     given_a, given_b = ~np.isnan(ha), ~np.isnan(hb)
     if (given_a != given_b).any():
         raise input_error(f"two different predictions for one sample: {a.origin[i]} gives a heading where "
@@ -182,6 +220,7 @@ class OpenLoopMetric:
         self.process_group = process_group
         self.duplicate_tolerance = float(duplicate_tolerance)
         self._index = self.gt.index()
+        self._horizon = self.gt.horizon
         self._state = _State(self.gt.horizon)
         self._updates = 0
 
@@ -212,30 +251,58 @@ class OpenLoopMetric:
                 unknown token, or a sample predicted differently before; the message is the command
                 line's for the same predictions in a file, and the state is left as it was.
         """
-        batch = self._batch(tokens, trajectories, headings, f"update {self._updates + 1}")
+        origin = f"update {self._updates + 1}"
+        batch = self._plain_batch(tokens, trajectories, headings, origin)
+        if batch is None:  # anything but the usual batch: the general path, with its messages
+            batch = self._batch(tokens, trajectories, headings, origin)
         self._state.add(batch, self.duplicate_tolerance, self.source)
         self._updates += 1
 
+    def _plain_batch(self, tokens: Any, trajectories: Any, headings: Any, origin: str) -> _Batch | None:
+        """The usual update (a list of known str tokens, a real [B, T, 2] numpy array or CPU-readable
+        tensor, no headings, every value plausible) validated in one pass, or None for any other,
+        which :meth:`_batch` then accepts or refuses. What this accepts, :meth:`_batch` accepts alike."""
+        if headings is not None or type(tokens) is not list:
+            return None
+        traj = trajectories
+        if type(traj) is not np.ndarray:
+            torch = sys.modules.get("torch")
+            if torch is None or type(traj) is not torch.Tensor or traj.dtype == torch.bfloat16:
+                return None
+            try:
+                traj = traj.numpy(force=True)
+            except (TypeError, RuntimeError, NotImplementedError):
+                return None
+        if traj.shape != (len(tokens), self._horizon, 2) or traj.dtype.kind not in "fiu" or not tokens:
+            return None
+        index = self._index
+        for t in tokens:
+            if type(t) is not str or t not in index:
+                return None
+        out = traj.astype(np.float64)  # a copy: the caller may reuse its buffer
+        if not _plausible(out):
+            return None
+        return _Batch(list(tokens), out, None, [origin] * len(tokens))
+
     def _batch(self, tokens: Any, trajectories: Any, headings: Any, origin: str) -> _Batch:
         """Validate one update (nothing stored): the checks and messages of a predictions file."""
-        src, t = self.source, self.gt.horizon
+        src, t = self.source, self._horizon
         toks = token_list(tokens, src)
         b = len(toks)
-        traj = to_numpy(trajectories, src, "trajectories")
+        traj = trajectories if type(trajectories) is np.ndarray else to_numpy(trajectories, src, "trajectories")
         head = None if headings is None else to_numpy(headings, src, "headings")
         out_traj = out_head = None
         if traj.dtype.kind in "fiu" and traj.shape == (b, t, 2) and (
                 head is None or (head.dtype.kind in "fiu" and head.shape == (b, t))):
-            out_traj = np.array(traj, dtype=np.float64)  # a copy: the caller may reuse its buffer
-            out_head = np.full((b, t), np.nan) if head is None else np.array(head, dtype=np.float64)
-            # one reduction refuses NaN (a NaN maximum compares false), infinity and implausible magnitudes
-            if not (np.abs(out_traj).max(initial=0.0) <= MAX_ABS_VALUE
-                    and (head is None or np.abs(out_head).max(initial=0.0) <= MAX_ABS_VALUE)):
+            out_traj = traj.astype(np.float64)  # a copy: the caller may reuse its buffer
+            out_head = None if head is None else head.astype(np.float64)
+            if not (_plausible(out_traj) and (out_head is None or _plausible(out_head))):
                 out_traj = None
-        if out_traj is None or out_head is None:
+        if out_traj is None:
             self._explain(toks, traj, head)
             raise input_error("cannot be read as predictions", src, field="trajectories")  # not reached
-        check_known_tokens(toks, self._index, self.gt.source, src)
+        if not all(map(self._index.__contains__, toks)):
+            check_known_tokens(toks, self._index, self.gt.source, src)
         return _Batch(toks, out_traj, out_head, [origin] * b)
 
     def _explain(self, tokens: list[str], traj: np.ndarray, head: np.ndarray | None) -> None:
