@@ -9,8 +9,10 @@ Two steps, so that the scores can be recomputed without training:
   ``reports/model-inputs/seeds/`` and the times to ``reports/model-inputs/seeds/runs.json``. The
   ego-status MLP is trained per seed the same way (``vdrive-eval baseline ego-mlp --seed``).
 * ``score`` (the default): every stored prediction file scored on the embedded default data (its val
-  split, ground truth v4) under ``vdrive@2`` and ``pdms-nuscenes@1``, each seed with its scene-bootstrap
-  interval (1000 resamples, seed 0), and mean ± sd over the seeds; written to
+  split, ground truth v4) under every protocol family at its latest version (``vdrive@2``,
+  ``pdms-nuscenes@1``, ``uniad@1``, ``uniad-stp3@1``, ``vad@2``, ``sparsedrive@1``, ``bev-planner@1``,
+  ``omnidrive@1``), each seed with its scene-bootstrap interval (1000 resamples, seed 0), and mean ± sd
+  over the seeds; written to
   ``reports/model/seeds.md`` and ``.json``. ``tests/model/test_model_seeds.py`` reruns this step.
 
     python benchmarks/model_seeds.py train --work /tmp/seeds [--seeds 0 1 2] [--configs small small_temporal]
@@ -30,8 +32,12 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 SEEDS_DIR = REPO / "reports" / "model-inputs" / "seeds"
 OUT = REPO / "reports" / "model" / "seeds.md"
-PROTOCOLS = ("vdrive@2", "pdms-nuscenes@1")
-HEADLINE = {"vdrive": ("l2_avg_m", "collision_avg_pct"), "pdms-nuscenes": ("pdms", "nc", "dac", "ddc", "ttc", "ep", "c")}
+#: every protocol family at its latest version (the first two lead the report's first table)
+PROTOCOLS = ("vdrive@2", "pdms-nuscenes@1", "uniad@1", "uniad-stp3@1", "vad@2", "sparsedrive@1", "bev-planner@1",
+             "omnidrive@1")
+L2_COL = ("l2_avg_m", "collision_avg_pct")
+HEADLINE = {"pdms-nuscenes": ("pdms", "nc", "dac", "ddc", "ttc", "ep", "c"),
+            **{name.split("@")[0]: L2_COL for name in PROTOCOLS if not name.startswith("pdms")}}
 LABELS = {"constant_velocity": "constant velocity", "ego_mlp": "ego-status MLP",
           "vdrive_small": "VDRive (small: with ego status)",
           "vdrive_small_temporal": "VDRive (small_temporal: the paper's inputs + camera sweep)"}
@@ -65,11 +71,14 @@ def train(args: argparse.Namespace) -> None:
         runs[out.name] = _timed([exe, "baseline", "ego-mlp", "--seed", str(seed), "--out", str(out)])
         for name in args.configs:
             cfg = pipeline.load_config(name, {"seed": seed})
-            cfg_file = work / f"{name}_seed{seed}.json"
+            cfg_file = work / f"{name}_seed{seed}.config.json"
             cfg_file.write_text(json.dumps(cfg))
             run_dir = work / f"run_{name}_seed{seed}"
             t = _timed([exe, "train", "--config", str(cfg_file), "--data", str(data_dir), "--out", str(run_dir),
                         "--device", "cpu", "--quiet"])
+            # model_vs_baselines.py resumes this run for its rows and ablations, and reports this time
+            (run_dir / "bench_train_s.json").write_text(json.dumps(
+                {"seconds": t["wall_s"], "note": "wall time of vdrive-eval train (benchmarks/model_seeds.py)"}))
             preds = work / f"{name}_seed{seed}.json"
             _timed([exe, "run", "--checkpoint", str(run_dir), "--data", str(data_dir), "--split", "val",
                     "--out", str(preds), "--device", "cpu"])
@@ -165,6 +174,25 @@ def markdown(res: dict) -> str:
                          f"{fmt(run.get('peak_mib'))} |")
     lines += ["", "Times and peak memory: GNU time of each `vdrive-eval train` (the MLP: `vdrive-eval baseline "
               "ego-mlp`) on a shared 2-core CPU machine, so a loose guide; constant velocity trains nothing."]
+    others = [p for p in res["protocols"] if p.split("@")[0] not in ("vdrive", "pdms-nuscenes")]
+    lines += ["", "## Every protocol", "",
+              "L2 avg (m) / collision avg (%) under each protocol's own conventions (METRICS.md), mean ± sd over "
+              "the seeds; the same prediction files.", "",
+              "| method | seeds | " + " | ".join(f"`{p}` L2 | `{p}` Col" for p in others) + " |",
+              "|---|---|" + "---|---|" * len(others)]
+    for m in res["methods"].values():
+        seeds = ", ".join("-" if e["seed"] is None else str(e["seed"]) for e in m["seeds"])
+        cells = [_cell(m["aggregate"][p.split("@")[0]][k], 3) for p in others for k in L2_COL]
+        lines.append(f"| {m['label']} | {seeds} | " + " | ".join(cells) + " |")
+    lines += ["", "Every seed with its 95% scene-bootstrap interval:", "",
+              "| method | seed | protocol | L2 avg (m) [95% CI] | Col avg (%) [95% CI] |", "|---|---|---|---|---|"]
+    for m in res["methods"].values():
+        for e in m["seeds"]:
+            for p in others:
+                l2, col = (e[p.split("@")[0]][k] for k in L2_COL)
+                lines.append(f"| {m['label']} | {'-' if e['seed'] is None else e['seed']} | `{p}` | {l2['value']:.3f} "
+                             f"[{l2['ci'][0]:.3f}, {l2['ci'][1]:.3f}] | {col['value']:.3f} [{col['ci'][0]:.3f}, "
+                             f"{col['ci'][1]:.3f}] |")
     return "\n".join(lines) + "\n"
 
 

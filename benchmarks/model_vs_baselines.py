@@ -79,6 +79,11 @@ def variants(main_cfg: dict) -> list[tuple[str, str, str, dict]]:
     if head["base"] != "vla" or head["ego_status"] or head["command"]:
         out.append(("refinement inputs", "extended head", "paper refinement head (+ c, MLP(U) only)",
                     {"refine": {"model": {"base": "vla", "ego_status": False, "command": False, "scale_m": 1.0}}}))
+    # the scene tokenizer's size (its codebook; every later stage retrains on its codes, a whole run's
+    # time); last, so that the variants above keep their indices (their run folders)
+    k = main_cfg["tokenizer"]["model"]["codebook_size"]
+    out += [("tokenizer size", f"codebook {k}", f"tokenizer codebook {size}",
+             {"tokenizer": {"model": {"codebook_size": size}}}) for size in (k // 2, k * 2)]
     return out
 
 
@@ -428,7 +433,12 @@ def main(argv: list[str] | None = None) -> int:
         score(name, trajectory_predictions(trajs[0], val_data.tokens, "inputs MLP"), time.perf_counter() - t, seed,
               None if test_data is None else trajectory_predictions(trajs[1], test_data.tokens, "inputs MLP"))
 
+    from vdrive_eval.model.checkpoint import RunDir
+    from vdrive_eval.model.config import STAGES
+
     def train_run(cfg: dict, run_dir: Path, reuse_from: Path | None = None) -> float | None:
+        if reuse_from is not None and all(RunDir(run_dir).has(stage) for stage in STAGES):
+            reuse_from = None  # trained already (e.g. by benchmarks/model_seeds.py): nothing to copy, only resumed
         t = time.perf_counter()
         summary = pipeline.train(cfg, train_data, run_dir, device=args.device, progress=False, reuse_from=reuse_from)
         stamp = run_dir / "bench_train_s.json"

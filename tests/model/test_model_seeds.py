@@ -52,3 +52,15 @@ def test_the_aggregate_is_the_mean_and_sample_sd_of_the_seeds(recomputed):
         for e in m["seeds"]:
             lo, hi = e["pdms-nuscenes"]["pdms"]["ci"]
             assert lo <= e["pdms-nuscenes"]["pdms"]["value"] <= hi
+
+
+def test_the_stored_vdrive_predictions_are_the_seed_0_runs():
+    """``predictions/vdrive_small*.json`` (the README's rows) are the seed-0 runs of the seeds report, waypoint
+    for waypoint, and name the run that made them."""
+    import json
+
+    for config in ("small", "small_temporal"):
+        stored = json.loads((REPO / "predictions" / f"vdrive_{config}.json").read_text())
+        seed0 = json.loads((REPO / "reports" / "model-inputs" / "seeds" / f"vdrive_{config}_seed0.json").read_text())
+        assert stored["predictions"] == seed0["predictions"], config
+        assert stored["meta"]["run_dir"] == f"run_{config}_seed0" and stored["meta"]["config"]["seed"] == 0

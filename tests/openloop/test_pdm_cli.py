@@ -73,7 +73,7 @@ def test_check_gates_on_the_pdm_scores(metrics, tmp_path):
     same = tmp_path / "same.json"
     same.write_bytes(mlp.read_bytes())
     assert run("check", same, "--baseline", mlp).exit_code == 0
-    loose = run("check", vdrive, "--baseline", mlp, "--tolerance", "0.1")
+    loose = run("check", vdrive, "--baseline", mlp, "--tolerance", "0.15")  # the largest gap: comfort, 0.122
     assert loose.exit_code == 0, loose.output
 
 
