@@ -267,11 +267,11 @@ class OpenLoopMetric:
         traj = trajectories
         if type(traj) is not np.ndarray:
             torch = sys.modules.get("torch")
-            if torch is None or type(traj) is not torch.Tensor or traj.dtype == torch.bfloat16:
+            if torch is None or type(traj) is not torch.Tensor:
                 return None
             try:
                 traj = traj.numpy(force=True)
-            except (TypeError, RuntimeError, NotImplementedError):
+            except (TypeError, RuntimeError, NotImplementedError):  # bfloat16 (no numpy dtype), meta, quantized
                 return None
         if traj.shape != (len(tokens), self._horizon, 2) or traj.dtype.kind not in "fiu" or not tokens:
             return None
@@ -280,7 +280,7 @@ class OpenLoopMetric:
             if type(t) is not str or t not in index:
                 return None
         out = traj.astype(np.float64)  # a copy: the caller may reuse its buffer
-        if not _plausible(out):
+        if not np.vdot(out, out) <= _FAST_SUM_SQUARES:  # see _plausible; anything else takes the general path
             return None
         return _Batch(list(tokens), out, None, [origin] * len(tokens))
 
