@@ -56,6 +56,7 @@ def _timed(cmd: list[str]) -> dict:
 
 
 def train(args: argparse.Namespace) -> None:
+    from vdrive_eval.io.files import write_json_atomic, write_text_atomic  # noqa: PLC0415
     from vdrive_eval.model import pipeline  # noqa: PLC0415
     from vdrive_eval.synth.default import camera_world  # noqa: PLC0415
 
@@ -77,20 +78,20 @@ def train(args: argparse.Namespace) -> None:
             t = _timed([exe, "train", "--config", str(cfg_file), "--data", str(data_dir), "--out", str(run_dir),
                         "--device", "cpu", "--quiet"])
             # model_vs_baselines.py resumes this run for its rows and ablations, and reports this time
-            (run_dir / "bench_train_s.json").write_text(json.dumps(
-                {"seconds": t["wall_s"], "note": "wall time of vdrive-eval train (benchmarks/model_seeds.py)"}))
+            write_json_atomic(run_dir / "bench_train_s.json",
+                              {"seconds": t["wall_s"], "note": "wall time of vdrive-eval train (benchmarks/model_seeds.py)"})
             preds = work / f"{name}_seed{seed}.json"
             _timed([exe, "run", "--checkpoint", str(run_dir), "--data", str(data_dir), "--split", "val",
                     "--out", str(preds), "--device", "cpu"])
             data = json.loads(preds.read_text())
             data["meta"] = {k: v for k, v in data.get("meta", {}).items() if k != "run_dir"}  # no machine paths
             dest = SEEDS_DIR / f"vdrive_{name}_seed{seed}.json"
-            dest.write_text(json.dumps(data))
+            write_text_atomic(dest, json.dumps(data))
             runs[dest.name] = dict(t, config=name, seed=seed, threads=cfg.get("threads"))
-            runs_file.write_text(json.dumps(runs, indent=1, sort_keys=True) + "\n")
+            write_text_atomic(runs_file, json.dumps(runs, indent=1, sort_keys=True) + "\n")
             print(f"{dest.name}: trained in {t['wall_s']:.0f} s wall, {t['cpu_s']:.0f} s CPU, {t['peak_mib']:.0f} MiB",
                   flush=True)
-    runs_file.write_text(json.dumps(runs, indent=1, sort_keys=True) + "\n")
+    write_text_atomic(runs_file, json.dumps(runs, indent=1, sort_keys=True) + "\n")
 
 
 def _method_files() -> dict[str, list[tuple[int | None, Path]]]:

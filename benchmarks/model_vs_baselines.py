@@ -11,8 +11,9 @@ for every row. Rows:
   action and command; :func:`inputs_mlp`), i.e. what the model could reach without the camera;
 * VDRive with CONFIG;
 * ablations: refinement head Transformer / LSTM / GRU / none; without the risky counterfactual scenes;
-  without preference fine-tuning; critic weight ``omega_Q = 0``; and the VLA with / without the
-  ego-status token (the paper's VLA sees only the image, the previous action and command).
+  without preference fine-tuning; critic weight ``omega_Q = 0``; the VLA with / without the
+  ego-status token (the paper's VLA sees only the image, the previous action and command); the paper's
+  refinement head; and the scene tokenizer's codebook halved and doubled (every stage retrains).
 
 Usage::
 
