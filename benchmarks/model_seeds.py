@@ -142,6 +142,15 @@ def score_all() -> dict:
             "written_by": "python benchmarks/model_seeds.py score", "methods": methods}
 
 
+def _with_ci(stat: dict) -> str:
+    """One seed's value with its 95 % interval: ``0.312 [0.242, 0.390]``."""
+    return f"{stat['value']:.3f} [{stat['ci'][0]:.3f}, {stat['ci'][1]:.3f}]"
+
+
+def _seed(entry: dict) -> str:
+    return "-" if entry["seed"] is None else str(entry["seed"])
+
+
 def _cell(a: dict, digits: int) -> str:
     return f"{a['mean']:.{digits}f}" + ("" if a["sd"] is None else f" ± {a['sd']:.{digits}f}")
 
@@ -157,7 +166,7 @@ def markdown(res: dict) -> str:
              "| method | seeds | L2 avg (m) ↓ | Col avg (%) ↓ | PDMS ↑ | NC ↑ | DAC ↑ | DDC ↑ | TTC ↑ | EP ↑ | C ↑ |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for m in res["methods"].values():
-        seeds = ", ".join("-" if e["seed"] is None else str(e["seed"]) for e in m["seeds"])
+        seeds = ", ".join(_seed(e) for e in m["seeds"])
         a = m["aggregate"]
         cells = [_cell(a["vdrive"]["l2_avg_m"], 3), _cell(a["vdrive"]["collision_avg_pct"], 3)]
         cells += [_cell(a["pdms-nuscenes"][k], 3) for k in HEADLINE["pdms-nuscenes"]]
@@ -169,10 +178,8 @@ def markdown(res: dict) -> str:
             l2, pd = e["vdrive"]["l2_avg_m"], e["pdms-nuscenes"]["pdms"]
             run = e["run"] or {}
             fmt = lambda v: "-" if v is None else f"{v:.0f}"  # noqa: E731
-            lines.append(f"| {m['label']} | {'-' if e['seed'] is None else e['seed']} | {l2['value']:.3f} "
-                         f"[{l2['ci'][0]:.3f}, {l2['ci'][1]:.3f}] | {pd['value']:.3f} [{pd['ci'][0]:.3f}, "
-                         f"{pd['ci'][1]:.3f}] | {fmt(run.get('wall_s'))} | {fmt(run.get('cpu_s'))} | "
-                         f"{fmt(run.get('peak_mib'))} |")
+            lines.append(f"| {m['label']} | {_seed(e)} | {_with_ci(l2)} | {_with_ci(pd)} | {fmt(run.get('wall_s'))} | "
+                         f"{fmt(run.get('cpu_s'))} | {fmt(run.get('peak_mib'))} |")
     lines += ["", "Times and peak memory: GNU time of each `vdrive-eval train` (the MLP: `vdrive-eval baseline "
               "ego-mlp`) on a shared 2-core CPU machine, so a loose guide; constant velocity trains nothing."]
     others = [p for p in res["protocols"] if p.split("@")[0] not in ("vdrive", "pdms-nuscenes")]
@@ -182,7 +189,7 @@ def markdown(res: dict) -> str:
               "| method | seeds | " + " | ".join(f"`{p}` L2 | `{p}` Col" for p in others) + " |",
               "|---|---|" + "---|---|" * len(others)]
     for m in res["methods"].values():
-        seeds = ", ".join("-" if e["seed"] is None else str(e["seed"]) for e in m["seeds"])
+        seeds = ", ".join(_seed(e) for e in m["seeds"])
         cells = [_cell(m["aggregate"][p.split("@")[0]][k], 3) for p in others for k in L2_COL]
         lines.append(f"| {m['label']} | {seeds} | " + " | ".join(cells) + " |")
     lines += ["", "Every seed with its 95% scene-bootstrap interval:", "",
@@ -191,9 +198,7 @@ def markdown(res: dict) -> str:
         for e in m["seeds"]:
             for p in others:
                 l2, col = (e[p.split("@")[0]][k] for k in L2_COL)
-                lines.append(f"| {m['label']} | {'-' if e['seed'] is None else e['seed']} | `{p}` | {l2['value']:.3f} "
-                             f"[{l2['ci'][0]:.3f}, {l2['ci'][1]:.3f}] | {col['value']:.3f} [{col['ci'][0]:.3f}, "
-                             f"{col['ci'][1]:.3f}] |")
+                lines.append(f"| {m['label']} | {_seed(e)} | `{p}` | {_with_ci(l2)} | {_with_ci(col)} |")
     return "\n".join(lines) + "\n"
 
 
