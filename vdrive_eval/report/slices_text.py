@@ -53,6 +53,20 @@ def _shown_metrics(rows: Mapping[str, Any]) -> list[Any]:
     specs = [catalogue.metric(k) for k in keys]
     return [m for m in specs if m.horizon in (catalogue.AVG, None)] or specs
 
+def _placeholder_row(rows: list, why: list, name: str, r: Mapping[str, Any], show: list, empty_counts: tuple) -> bool:
+    """Append the row of a slice the ground truth cannot score ("unavailable", with the reason to
+    ``why``) or that holds no sample ("empty", n and scenes ``empty_counts``); False for any other."""
+    if "unavailable" in r:
+        rows.append(tm.Row(name, {"n": None, "scenes": None, **{m.key: "unavailable" for m in show}}))
+        why.append(f"{name} unavailable: {r['unavailable']}")
+        return True
+    if r.get("empty"):
+        n, scenes = empty_counts
+        rows.append(tm.Row(name, {"n": n, "scenes": scenes, **{m.key: "empty" for m in show}}))
+        return True
+    return False
+
+
 def by_slice_table(block: Mapping[str, Any]) -> tm.Table:
     """One row per slice: n evaluated, scenes, then each metric Avg (a per-sample score: every
     sub-score) with its scene-bootstrap interval."""
@@ -62,13 +76,7 @@ def by_slice_table(block: Mapping[str, Any]) -> tm.Table:
     cols += [tm.Column(m.key, m.unit_label, digits=3, missing="n/a") for m in show]
     rows, why = [], []
     for name, r in rows_in.items():
-        if "unavailable" in r:
-            rows.append(tm.Row(name, {"n": None, "scenes": None, **{m.key: "unavailable" for m in show}}))
-            why.append(f"{name} unavailable: {r['unavailable']}")
-            continue
-        if r.get("empty"):
-            rows.append(tm.Row(name, {"n": r["n_evaluated"], "scenes": r["n_scenes"],
-                                      **{m.key: "empty" for m in show}}))
+        if _placeholder_row(rows, why, name, r, show, (r.get("n_evaluated"), r.get("n_scenes"))):
             continue
         ci = r.get("ci") or {}
         rows.append(tm.Row(name, {"n": r["n_evaluated"], "scenes": r["n_scenes"],
@@ -88,12 +96,7 @@ def compare_slices_table(block: Mapping[str, Any]) -> tm.Table:
     cols += [tm.Column(m.key, f"{m.unit_label} B - A", align="left") for m in show]
     rows, why = [], []
     for name, r in rows_in.items():
-        if "unavailable" in r:
-            rows.append(tm.Row(name, {"n": None, "scenes": None, **{m.key: "unavailable" for m in show}}))
-            why.append(f"{name} unavailable: {r['unavailable']}")
-            continue
-        if r.get("empty"):
-            rows.append(tm.Row(name, {"n": 0, "scenes": 0, **{m.key: "empty" for m in show}}))
+        if _placeholder_row(rows, why, name, r, show, (0, 0)):
             continue
         cells: dict[str, Any] = {"n": r["n_common"], "scenes": r["n_scenes"]}
         for m in show:
