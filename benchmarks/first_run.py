@@ -47,7 +47,9 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "first_run.md")
     args = ap.parse_args()
     exe = shutil.which("vdrive-eval") or "vdrive-eval"
-    env_off = dict(os.environ, VDRIVE_EVAL_CACHE="0")
+    # a fixed time stamp in the manifests, so that the three runs' outputs can be compared byte for byte
+    base = dict(os.environ, SOURCE_DATE_EPOCH=os.environ.get("SOURCE_DATE_EPOCH", "1800000000"))
+    env_off = dict(base, VDRIVE_EVAL_CACHE="0")
     rows: dict[str, list] = {"off": [], "first": [], "hit": [], "floor": []}
     same = True
     with tempfile.TemporaryDirectory() as tmp:
@@ -63,7 +65,7 @@ def main() -> None:
         run(floor)  # warm the page cache
         for k in range(args.repeat):
             cache = tmp / f"cache{k}"  # empty: this round's first run writes the copy
-            env_on = dict(os.environ, VDRIVE_EVAL_CACHE_DIR=str(cache))
+            env_on = dict(base, VDRIVE_EVAL_CACHE_DIR=str(cache))
             env_on.pop("VDRIVE_EVAL_CACHE", None)
             off, out_off = run(cmd, env_off)
             first, out_first = run(cmd, env_on)

@@ -9,8 +9,8 @@ median of whole-process runs from GNU ``/usr/bin/time``; the two outputs' sha256
 The table goes to --out (default benchmarks/results/gt_build_speed.md).
 
 ``check``: the same comparison of bytes only, on small datasets (two synthetic dataroots over the
-four locations, tests/data/map-reference/dataroot), both frames, JSON and ``.npz``; exits 1 on any
-difference.
+four locations, tests/data/map-reference/dataroot), both frames, JSON (byte for byte) and ``.npz``
+(what it holds: the baseline writes layout 1); exits 1 on any difference.
 
     python benchmarks/gt_build_speed.py [--scenes 850] [--repeat 1] [--baseline REV] [--candidate REV]
     python benchmarks/gt_build_speed.py check [--baseline REV]
@@ -87,6 +87,29 @@ def load_avg() -> str:
         return "unknown"
 
 
+def same_content(a: Path, b: Path) -> bool:
+    """Whether two compact ground truths hold the same arrays (dtype, shape, values) and records (each
+    map's text included, so the maps parsed from them are equal)."""
+    import dataclasses
+
+    import numpy as np
+
+    from vdrive_eval.io.groundtruth import load_groundtruth_npz
+
+    ga, gb = load_groundtruth_npz(a), load_groundtruth_npz(b)
+    for f in dataclasses.fields(ga):
+        if f.name in ("source", "maps"):
+            continue
+        x, y = getattr(ga, f.name), getattr(gb, f.name)
+        if isinstance(x, np.ndarray):
+            if not (isinstance(y, np.ndarray) and x.dtype == y.dtype and x.shape == y.shape
+                    and (x.tolist() == y.tolist() if x.dtype == object else x.tobytes() == y.tobytes())):
+                return False
+        elif x != y:
+            return False
+    return True
+
+
 def check(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -104,14 +127,11 @@ def check(args: argparse.Namespace) -> int:
                     a, b = tmp / f"old{suffix}", tmp / f"new{suffix}"
                     run(build_cmd(cmd + [str(a)]), env_for(old))
                     run(build_cmd(cmd + [str(b)]), env_for(REPO))
-                    if suffix == ".npz":  # a zip entry carries the time of writing: compare the members
-                        import numpy as np
-
-                        with np.load(a) as za, np.load(b) as zb:
-                            same = za.files == zb.files and all(
-                                za[k].dtype == zb[k].dtype and za[k].shape == zb[k].shape
-                                and za[k].tobytes() == zb[k].tobytes() for k in za.files)
-                        ha, hb = ("members equal", "") if same else ("members differ", "")
+                    if suffix == ".npz":
+                        # the baseline wrote layout 1, this code layout 2 (maps apart, strings coded): what
+                        # they hold is compared, read back by this code's reader (which reads both)
+                        same = same_content(a, b)
+                        ha, hb = ("contents equal", "") if same else ("contents differ", "")
                     else:
                         ha, hb = sha256(a), sha256(b)
                         same = ha == hb

@@ -225,7 +225,9 @@ GT_MODULES: dict[str, set[str]] = {
     "vdrive_eval.io.gt_model": set(),  # the data model: reads no file
     "vdrive_eval.io.gt_fields": {"vdrive_eval.io.gt_model"},  # the field checks both readers share
     "vdrive_eval.io.gt_json": {"vdrive_eval.io.gt_model", "vdrive_eval.io.gt_fields"},  # the JSON reader
-    "vdrive_eval.io.gt_npz": {"vdrive_eval.io.gt_model", "vdrive_eval.io.gt_fields"},  # the compact form
+    "vdrive_eval.io.gt_npz_records": {"vdrive_eval.io.gt_model", "vdrive_eval.io.gt_fields"},  # its members' text
+    "vdrive_eval.io.gt_npz": {"vdrive_eval.io.gt_model", "vdrive_eval.io.gt_fields",
+                              "vdrive_eval.io.gt_npz_records"},  # the compact form
     "vdrive_eval.io.groundtruth": {"vdrive_eval.io.gt_model", "vdrive_eval.io.gt_fields", "vdrive_eval.io.gt_json",
                                    "vdrive_eval.io.gt_npz"},  # the one import path
 }

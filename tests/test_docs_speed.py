@@ -12,7 +12,8 @@ from tests.conftest import REPO
 
 TABLES = ("benchmarks/results/openloop_speed.md", "benchmarks/results/load_20k.md")
 #: docs page -> the benchmark outputs it shows
-INCLUDED = [("speed.md", TABLES[0]), ("speed.md", TABLES[1]), ("python-api.md", "benchmarks/results/api_overhead.md")]
+INCLUDED = [("speed.md", TABLES[0]), ("speed.md", TABLES[1]), ("speed.md", "benchmarks/results/first_run_20k.md"),
+            ("python-api.md", "benchmarks/results/api_overhead.md")]
 
 
 @pytest.mark.parametrize(("page_name", "rel"), INCLUDED)

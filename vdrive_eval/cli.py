@@ -9,6 +9,7 @@ while writing a run folder: one line naming the path, never a traceback).
 
 from __future__ import annotations
 
+import gc
 import importlib
 import sys
 
@@ -69,6 +70,11 @@ class VdriveGroup(click.Group):
                 raise
             click.echo(f"Error: {message}", err=True)
             sys.exit(2)
+        finally:
+            # a command froze the collector over its ground truth (commands/_common.py): what it froze
+            # goes back to the collector once the command is done (a process that goes on, such as a
+            # test run or a program calling main, gets its memory back)
+            gc.unfreeze()
 
 
 def os_error_message(exc: OSError) -> str | None:

@@ -1,6 +1,7 @@
 """Sample maps are kept once: parsed into ``GroundTruth.maps``, the record holding only the map's compact
 JSON text (:class:`MapText`). Every reader (strict JSON, fast JSON, ``.npz``, the cache) gives the same
-records and maps, and the ``.npz`` writer writes the very bytes it wrote when records held the nested lists."""
+records and maps. The ``.npz`` writer (layout 2) writes each record as read with ``"map":0`` in its map's place and
+the map's text apart; layout 1 (maps inline, strings fixed-width) is still read."""
 
 from __future__ import annotations
 
@@ -82,6 +83,36 @@ def _npz_records_bytes(path) -> bytes:
         return np.load(io.BytesIO(z.read("records.npy"))).tobytes()
 
 
+def _members(path) -> dict:
+    with zipfile.ZipFile(path) as z:
+        return {i.filename[:-4]: np.load(io.BytesIO(z.read(i.filename))) for i in z.infolist()}
+
+
+def _layout2(raw: dict) -> tuple[bytes, bytes, list[int]]:
+    """(records, maps, map_ends) of layout 2 for ``raw``, written here from the samples as read."""
+    recs, texts = [], []
+    for s in _records(raw):
+        m = s.get("map")
+        texts.append(b"" if m is None else json.dumps(m, separators=(",", ":")).encode())
+        recs.append({k: (0 if k == "map" and m is not None else v) for k, v in s.items()})
+    return json.dumps(recs, separators=(",", ":")).encode(), b"".join(texts), np.cumsum([len(t) for t in texts]).tolist()
+
+
+def _as_layout1(members: dict, raw: dict) -> dict:
+    """The members of a layout-1 archive (header without a layout, maps in the records, the agents'
+    strings fixed-width) made from a layout-2 file's."""
+    out = dict(members)
+    header = json.loads(str(out.pop("header")))
+    del header["layout"]
+    out["header"] = np.array(json.dumps(header))
+    out["records"] = np.frombuffer(json.dumps(_records(raw), separators=(",", ":")).encode(), dtype=np.uint8)
+    for k in ("maps", "map_ends"):
+        del out[k]
+    for k in ("agent_category", "agent_instance"):
+        out[k] = out.pop(k + "_names")[out.pop(k + "_codes")]
+    return out
+
+
 def _check(gt, raw: dict) -> None:
     """Records hold each map as its text, decoding to the object as read; maps equal the strict parse."""
     want = _records(raw)
@@ -138,17 +169,51 @@ def test_every_reader_keeps_the_map_once(tmp_path, monkeypatch, version):
 
 
 def test_the_npz_writer_writes_the_records_as_read(tmp_path):
-    """The records member is json.dumps of the records as read (what the writer wrote when they kept the
-    nested lists), byte for byte: gt pack and the cache give the files they gave."""
+    """Layout 2 holds json.dumps of the records as read with "map":0 in each map's place, the maps'
+    compact texts one after the other and where each ends, byte for byte: and packing the packed form
+    gives the same file."""
     raw = make_raw()
-    want = json.dumps(_records(raw), separators=(",", ":")).encode("utf-8")
-    for name, gt in (("strict", groundtruth_from_dict(copy.deepcopy(raw), "gt.json")),):
-        p = tmp_path / f"{name}.npz"
-        save_groundtruth_npz(gt, p)
-        assert _npz_records_bytes(p) == want
-        again = tmp_path / f"{name}-again.npz"
-        save_groundtruth_npz(load_groundtruth_npz(p), again)  # packed from the packed form: the same file
-        assert again.read_bytes() == p.read_bytes()
+    recs, maps, ends = _layout2(raw)
+    gt = groundtruth_from_dict(copy.deepcopy(raw), "gt.json")
+    p = tmp_path / "strict.npz"
+    save_groundtruth_npz(gt, p)
+    m = _members(p)
+    assert json.loads(str(m["header"]))["layout"] == 2
+    assert m["records"].tobytes() == recs and m["maps"].tobytes() == maps
+    assert m["map_ends"].dtype == np.int64 and m["map_ends"].tolist() == ends
+    assert recs.count(b'"map":0') == sum(s.get("map") is not None for s in raw["samples"]) > 0
+    cats = [a["category"] for s in raw["samples"] for a in s["agents"]]
+    insts = [a["instance"] for s in raw["samples"] for a in s["agents"]]
+    assert m["agent_category_names"].tolist() == ["vehicle.car"] and m["agent_category_codes"].tolist() == [0] * len(cats)
+    first_seen = list(dict.fromkeys(insts))
+    assert m["agent_instance_names"].tolist() == first_seen
+    assert m["agent_instance_codes"].dtype == np.int32
+    assert m["agent_instance_codes"].tolist() == [first_seen.index(x) for x in insts]
+    again = tmp_path / "strict-again.npz"
+    save_groundtruth_npz(load_groundtruth_npz(p), again)  # packed from the packed form: the same file
+    assert again.read_bytes() == p.read_bytes()
+
+
+@pytest.mark.parametrize("version", [3, 4])
+def test_a_layout1_file_reads_as_the_layout2_one(tmp_path, version):
+    """A file gt pack wrote before layout 2 (maps in the records, strings fixed-width) gives the same
+    ground truth, and packing it again writes layout 2."""
+    raw = make_raw(version=version)
+    gt = groundtruth_from_dict(copy.deepcopy(raw), "gt.json")
+    p = tmp_path / "gt.npz"
+    save_groundtruth_npz(gt, p)
+    old = tmp_path / "old.npz"
+    np.savez(old, **_as_layout1(_members(p), raw))
+    a, b = load_groundtruth_npz(p), load_groundtruth_npz(old)
+    _check(b, raw)
+    assert same_values(replace(a, source="s"), replace(b, source="s"))
+    for g in (a, b):  # one object per instance token and per category name
+        for col in (g.agent_instance, g.agent_category):
+            first: dict = {}
+            assert col.dtype == object and all(first.setdefault(v, v) is v for v in col.tolist()) and len(first) < len(col)
+    repacked = tmp_path / "repacked.npz"
+    save_groundtruth_npz(b, repacked)
+    assert _members(repacked)["records"].tobytes() == _members(p)["records"].tobytes()
 
 
 def test_a_version1_record_keeps_its_map_key_as_written(tmp_path):
@@ -165,6 +230,7 @@ def test_a_version1_record_keeps_its_map_key_as_written(tmp_path):
     p = tmp_path / "v1.npz"
     save_groundtruth_npz(gt, p)
     assert _npz_records_bytes(p) == json.dumps(_records(raw), separators=(",", ":")).encode("utf-8")
+    assert _members(p)["maps"].size == 0 and _members(p)["map_ends"].tolist() == [0] * 7
     back = load_groundtruth_npz(p)
     assert back.maps is None and back.samples == gt.samples
 
@@ -188,22 +254,100 @@ def test_a_bad_map_is_named_in_every_form(tmp_path, monkeypatch):
     good = groundtruth_from_dict(make_raw(), "gt.npz")
     p = tmp_path / "gt.npz"
     save_groundtruth_npz(good, p)
-    # the same records member with the bad map written in
-    with zipfile.ZipFile(p) as z:
-        members = {i.filename: np.load(io.BytesIO(z.read(i.filename))) for i in z.infolist()}
-    text = json.dumps(_records(raw), separators=(",", ":")).encode("utf-8")
-    members["records.npy"] = np.frombuffer(text, dtype=np.uint8)
-    bad = tmp_path / "bad.npz"
-    np.savez(bad, **{k[:-4]: v for k, v in members.items()})
-    with pytest.raises(InputError) as npz:
-        load_groundtruth_npz(bad)
-    assert str(npz.value) == str(strict.value).replace("gt.json", str(bad))
-    # a wrong token comes first, as when the maps were parsed after the record checks
-    members["tokens.npy"] = members["tokens.npy"].copy()
-    members["tokens.npy"][0] = "f" * 32
-    np.savez(bad, **{k[:-4]: v for k, v in members.items()})
-    with pytest.raises(InputError, match="record 0 does not belong"):
-        load_groundtruth_npz(bad)
+    # the same maps member with the bad map written in; and a layout-1 file with it in the records
+    members = _members(p)
+    recs, maps, ends = _layout2(raw)
+    members.update(records=np.frombuffer(recs, dtype=np.uint8), maps=np.frombuffer(maps, dtype=np.uint8),
+                   map_ends=np.array(ends, dtype=np.int64))
+    for layout, arrays in ((2, members), (1, _as_layout1(members, raw))):
+        bad = tmp_path / f"bad{layout}.npz"
+        np.savez(bad, **arrays)
+        with pytest.raises(InputError) as npz:
+            load_groundtruth_npz(bad)
+        assert str(npz.value) == str(strict.value).replace("gt.json", str(bad)), layout
+        # a wrong token comes first, as when the maps were parsed after the record checks
+        arrays["tokens"] = arrays["tokens"].copy()
+        arrays["tokens"][0] = "f" * 32
+        np.savez(bad, **arrays)
+        with pytest.raises(InputError, match="record 0 does not belong"):
+            load_groundtruth_npz(bad)
+
+
+def _spoil(members: dict, **changes) -> dict:
+    out = dict(members)
+    for k, v in changes.items():
+        if v is None:
+            del out[k]
+        else:
+            out[k] = v
+    return out
+
+
+def _header(members: dict, **changes) -> np.ndarray:
+    return np.array(json.dumps({**json.loads(str(members["header"])), **changes}))
+
+
+@pytest.mark.parametrize("spoil, field, message", [
+    (lambda m: dict(map_ends=m["map_ends"][:-1]), "map_ends", "of shape (22,), expected kind 'iu' of shape (23,)"),
+    (lambda m: dict(map_ends=m["map_ends"] + 1), "map_ends", "must rise from 0"),
+    (lambda m: dict(map_ends=m["map_ends"][::-1].copy()), "map_ends", "must rise from 0"),
+    (lambda m: dict(map_ends=m["map_ends"].astype(float)), "map_ends", "expected kind 'iu'"),
+    (lambda m: dict(maps=m["maps"].astype(np.int16)), "maps", "expected uint8"),
+    (lambda m: dict(maps=np.concatenate([m["maps"][:-1], np.frombuffer(b"\xe9", np.uint8)])), "maps",
+     "not ASCII JSON text: byte 0xe9"),
+    (lambda m: dict(map_ends=np.where(np.arange(23) < 3, 0, m["map_ends"])), "map",
+     "holds \"map\":0 exactly when"),
+    (lambda m: dict(agent_instance_codes=m["agent_instance_codes"] + 100), "agent_instance_codes",
+     "code outside 0..4"),
+    (lambda m: dict(agent_instance_codes=m["agent_instance_codes"][:-1]), "agent_instance_codes", "expected kind"),
+    (lambda m: dict(agent_category_names=np.array(["vehicle.car", "vehicle.car"])), "agent_category_names",
+     "must be distinct"),
+    (lambda m: dict(agent_category_names=np.array([1.0])), "agent_category_names", "expected kind 'U'"),
+    (lambda m: dict(records=np.frombuffer(m["records"].tobytes().replace(b'"map":0', b'"map":{"location":"x"}', 1),
+                                          np.uint8)), "map", "expected 0 (the map's text is in 'maps') or null, got dict"),
+    (lambda m: dict(header=_header(m, layout=3)), "header.layout", "layout 3 is not supported"),
+    (lambda m: dict(header=_header(m, layout=True)), "header.layout", "layout True is not supported"),
+    (lambda m: dict(agent_instance_names=None), None, "of layout 2: it has no array 'agent_instance_names'"),
+    (lambda m: dict(maps=None), None, "of layout 2: it has no array 'maps'"),
+])
+def test_a_spoiled_layout2_file_is_refused(tmp_path, spoil, field, message):
+    gt = groundtruth_from_dict(make_raw(), "gt.npz")
+    p = tmp_path / "gt.npz"
+    save_groundtruth_npz(gt, p)
+    members = _members(p)
+    np.savez(p, **_spoil(members, **spoil(members)))
+    with pytest.raises(InputError) as exc:
+        load_groundtruth_npz(p)
+    assert message in str(exc.value) and str(p) in str(exc.value)
+    if field is not None:
+        assert f"field '{field}'" in str(exc.value)
+
+
+@pytest.mark.parametrize("text, message", [
+    (b"1e999", "overflows to infinity"),  # found by suspect_numbers: parsed with the strict hooks
+    (b"1" + b"0" * 25, "too large"),
+    (b"NaN", "non-finite number NaN"),
+    (b"1e300", None),  # a large finite number: read
+])
+def test_numbers_in_a_layout2_map_are_judged_as_in_json(tmp_path, text, message):
+    raw = make_raw()
+    raw["samples"][5]["map"]["drivable_area"] = [[[[-10.0, -10.0], [0.0, 0.123456], [10.0, 10.0]]]]
+    recs, maps, ends = _layout2(raw)
+    assert maps.count(b"0.123456") == 1
+    spoilt = maps.replace(b"0.123456", text)
+    gt = groundtruth_from_dict(copy.deepcopy(raw), "gt.npz")
+    p = tmp_path / "gt.npz"
+    save_groundtruth_npz(gt, p)
+    shift = len(spoilt) - len(maps)
+    np.savez(p, **_spoil(_members(p), maps=np.frombuffer(spoilt, dtype=np.uint8),
+                         map_ends=np.array([e if i < 5 else e + shift for i, e in enumerate(ends)], dtype=np.int64)))
+    if message is None:
+        back = load_groundtruth_npz(p)
+        assert back.maps[5].drivable_area[0][0][1, 1] == 1e300 and back.samples[5]["map"].count("1e300") == 1
+        return
+    with pytest.raises(InputError, match=message) as exc:
+        load_groundtruth_npz(p)
+    assert f"sample '{5:032x}'" in str(exc.value)
 
 
 @pytest.mark.parametrize("text, message", [
@@ -233,9 +377,9 @@ def test_records_with_whitespace_read_as_without(tmp_path):
     gt = groundtruth_from_dict(copy.deepcopy(raw), "gt.npz")
     p = tmp_path / "gt.npz"
     save_groundtruth_npz(gt, p)
-    with zipfile.ZipFile(p) as z:
-        members = {i.filename[:-4]: np.load(io.BytesIO(z.read(i.filename))) for i in z.infolist()}
-    members["records"] = np.frombuffer((" \n" + json.dumps(_records(raw), indent=2) + "\n").encode(), dtype=np.uint8)
+    members = _members(p)
+    recs = json.loads(_layout2(raw)[0])
+    members["records"] = np.frombuffer((" \n" + json.dumps(recs, indent=2) + "\n").encode(), dtype=np.uint8)
     spaced = tmp_path / "spaced.npz"
     np.savez(spaced, **members)
     a, b = load_groundtruth_npz(p), load_groundtruth_npz(spaced)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 from pathlib import Path
 from typing import Callable
 
@@ -31,7 +32,11 @@ def resolve_groundtruth(gt_path: Path | None, dataroot: Path | None, nusc_versio
 
     if gt_path is not None and dataroot is not None:
         raise click.UsageError("give either --gt or --dataroot, not both")
-    return groundtruth_from(gt_path, dataroot, nusc_version, split, progress=True)
+    gt = groundtruth_from(gt_path, dataroot, nusc_version, split, progress=True)
+    # the ground truth lives as long as the command and holds no reference cycles: frozen, the cyclic
+    # collector never walks its millions of objects again (at 20,000 samples it took half of the scoring)
+    gc.freeze()
+    return gt
 
 
 def gt_inputs(gt_path: Path | None, dataroot: Path | None, nusc_version: str) -> list[tuple[str, Path | None]]:

@@ -527,6 +527,46 @@ def real_array(value: Any, file: object = None, record: object = None, field: ob
         raise input_error(f"is not a regular array of numbers ({exc})", file, record, field) from None
 
 
+# ----------------------------------------------------------------------------- content hashes
+
+#: sha256 of the files hashed in this process, by what ``os.stat`` said of them before they were read
+#: (and said again after): a run hashes its big ground truth once, for the cache and the manifest both.
+_DIGESTS: dict[tuple, str] = {}
+
+
+def stat_key(path: str | os.PathLike) -> tuple | None:
+    """What identifies a file's present content to :func:`file_sha256` (None when it cannot be stat'ed):
+    its real path, size, modification and change times (ns), inode and device."""
+    try:
+        st = os.stat(path)
+        return (os.path.realpath(path), st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino, st.st_dev)
+    except OSError:
+        return None
+
+
+def remember_sha256(path: str | os.PathLike, key: tuple | None, digest: str) -> None:
+    """Keep ``digest`` as the sha256 of ``path`` when the file is still as ``key`` (taken before it was
+    read) says: a file that changed while it was read is not remembered."""
+    if key is not None and stat_key(path) == key:
+        _DIGESTS[key] = digest
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """sha256 of a file's bytes (what ``sha256sum`` prints), hashed once per content in a process."""
+    import hashlib  # noqa: PLC0415
+
+    key = stat_key(path)
+    if key is not None and key in _DIGESTS:
+        return _DIGESTS[key]
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(4 << 20), b""):
+            h.update(block)
+    digest = h.hexdigest()
+    remember_sha256(path, key, digest)
+    return digest
+
+
 # ----------------------------------------------------------------------------- .npz archives
 
 #: a .npz may inflate to at most this many times its size on disk (beyond a floor of NPZ_FLOOR_BYTES):
@@ -578,22 +618,11 @@ def read_npz(path: str | os.PathLike, required: tuple[str, ...], optional: tuple
 def _read_npy_member(zf: Any, info: Any, path: Path, name: str) -> np.ndarray:
     import zipfile  # noqa: PLC0415
 
-    fmt = np.lib.format
+    stored = _read_stored(zf, info, path, name)
+    if stored is not None:
+        return stored
     with zf.open(info) as fh:
-        try:
-            version = fmt.read_magic(fh)
-            if version == (1, 0):
-                shape, fortran, dtype = fmt.read_array_header_1_0(fh)
-            else:
-                shape, fortran, dtype = fmt.read_array_header_2_0(fh)
-        except (ValueError, EOFError, SyntaxError, TypeError) as exc:
-            raise input_error(f"array '{name}' has no valid .npy header ({exc})", path) from None
-        if dtype.hasobject:
-            raise input_error(f"array '{name}' holds Python objects, which are never unpickled", path)
-        need = dtype.itemsize * math.prod(shape)
-        if need > info.file_size:
-            raise input_error(f"array '{name}' claims shape {shape} of {dtype} ({need} bytes) but its "
-                              f"member holds {info.file_size} bytes", path)
+        shape, fortran, dtype, need = _npy_header(fh, info, path, name)
         data = bytearray(need)  # writable, so the array needs no copy
         got = 0
         try:
@@ -608,4 +637,68 @@ def _read_npy_member(zf: Any, info: Any, path: Path, name: str) -> np.ndarray:
     if got != need:
         raise input_error(f"array '{name}' is truncated ({got} of {need} bytes)", path)
     arr = np.frombuffer(data, dtype=dtype)
+    return arr.reshape(shape[::-1]).transpose() if fortran else arr.reshape(shape)
+
+
+def _npy_header(fh: Any, info: Any, path: Path, name: str) -> tuple[tuple, bool, np.dtype, int]:
+    """(shape, Fortran order, dtype, data bytes) of the .npy header ``fh`` starts with, checked: a valid
+    header, no Python objects, no more data claimed than the member holds (before anything is allocated)."""
+    fmt = np.lib.format
+    try:
+        version = fmt.read_magic(fh)
+        if version == (1, 0):
+            shape, fortran, dtype = fmt.read_array_header_1_0(fh)
+        else:
+            shape, fortran, dtype = fmt.read_array_header_2_0(fh)
+    except (ValueError, EOFError, SyntaxError, TypeError) as exc:
+        raise input_error(f"array '{name}' has no valid .npy header ({exc})", path) from None
+    if dtype.hasobject:
+        raise input_error(f"array '{name}' holds Python objects, which are never unpickled", path)
+    need = dtype.itemsize * math.prod(shape)
+    if need > info.file_size:
+        raise input_error(f"array '{name}' claims shape {shape} of {dtype} ({need} bytes) but its "
+                          f"member holds {info.file_size} bytes", path)
+    return shape, fortran, dtype, need
+
+
+#: the fixed part of a zip archive's local file header (signature ... extra field length)
+_LOCAL_HEADER = 30
+#: the most of a stored member's start searched for its .npy header (a version-1.0 header is shorter)
+_NPY_HEAD_MAX = 1 << 16
+
+
+def _read_stored(zf: Any, info: Any, path: Path, name: str) -> np.ndarray | None:
+    """A member stored without compression (as ``np.savez`` writes them) read in one piece straight
+    into the array's buffer, its CRC-32 checked over the whole member as zipfile does: a third of the
+    time of zipfile's chunked read and copy. None when the member is not plainly stored (compressed,
+    encrypted, an odd local header): the caller reads it through zipfile."""
+    import io  # noqa: PLC0415
+    import struct  # noqa: PLC0415
+    import zipfile  # noqa: PLC0415
+    import zlib  # noqa: PLC0415
+
+    if info.compress_type != zipfile.ZIP_STORED or info.flag_bits & 0x1 or info.file_size != info.compress_size:
+        return None
+    fh = zf.fp
+    fh.seek(info.header_offset)
+    local = fh.read(_LOCAL_HEADER)
+    if len(local) != _LOCAL_HEADER or local[:4] != b"PK\x03\x04":
+        return None
+    name_len, extra_len = struct.unpack("<HH", local[26:30])
+    start = info.header_offset + _LOCAL_HEADER + name_len + extra_len
+    if start + info.file_size > fh.seek(0, 2):  # never allocated beyond what the file holds
+        raise input_error(f"array '{name}' is truncated (its member runs past the end of the file)", path)
+    fh.seek(start)
+    data = bytearray(info.file_size)
+    got = fh.readinto(data)
+    if got != info.file_size:
+        raise input_error(f"array '{name}' is truncated ({got} of {info.file_size} bytes)", path)
+    if zlib.crc32(data) != info.CRC:
+        raise input_error(f"array '{name}' is corrupt (Bad CRC-32 for file {info.filename!r})", path)
+    head = io.BytesIO(bytes(memoryview(data)[:_NPY_HEAD_MAX]))
+    shape, fortran, dtype, need = _npy_header(head, info, path, name)
+    start = head.tell()
+    if need > info.file_size - start:
+        raise input_error(f"array '{name}' is truncated ({info.file_size - start} of {need} bytes)", path)
+    arr = np.frombuffer(data, dtype=dtype, count=math.prod(shape), offset=start)
     return arr.reshape(shape[::-1]).transpose() if fortran else arr.reshape(shape)

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from vdrive_eval.errors import input_error
+from vdrive_eval.errors import InputError, input_error
 from vdrive_eval.io.gt_model import (
     EGO_STATUS_KEYS, GT_VERSION, LANE_KINDS, MAX_YAW_OFFSET_RAD, YAW_OFFSET_KEY, MapLane, SampleMap,
 )
@@ -20,9 +20,14 @@ from vdrive_eval.io.gt_model import (
 def _num(value: Any, file: str, record: str, field: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise input_error(f"expected a number, got {type(value).__name__}", file, record, field)
+    try:
+        value = float(value)
+    except OverflowError:  # an integer beyond any float (given from Python: the JSON readers refuse it)
+        raise input_error(f"integer of {value.bit_length()} bits is too large for a number", file, record,
+                          field) from None
     if not math.isfinite(value):
         raise input_error(f"{value} is not a finite number", file, record, field)
-    return float(value)
+    return value
 
 
 def _vec(value: Any, n: int, file: str, record: str, field: str) -> list[float]:
@@ -69,17 +74,61 @@ def check_ego_fields(s: dict[str, Any], file: str, record: str) -> None:
                               record, f"ego_past[{j}]")
 
 
-def _points(value: Any, f: str, rec: str, field: str, min_points: int) -> np.ndarray:
+def ego_fields_plain(records: list) -> bool:
+    """Whether every record's ego fields pass :func:`check_ego_fields`, judged for all of them at once
+    (types by a pass over the values, the rest with numpy). True: they all do; False: something may be
+    wrong, and the caller checks the records one by one, which names the first error."""
+    from vdrive_eval.io.files import MAX_ABS_VALUE  # noqa: PLC0415
+
+    keys, keyset, n = EGO_STATUS_KEYS, set(EGO_STATUS_KEYS), len(records)
+    try:
+        st = [r["ego_status"] for r in records]
+        sv = [r["ego_status_valid"] for r in records]
+        past = [r["ego_past"] for r in records]
+        pv = [r["ego_past_valid"] for r in records]
+    except (KeyError, TypeError):
+        return False
+    if not all(type(d) is dict and d.keys() == keyset for d in st + sv):
+        return False
+    if not all(type(p) is list and len(p) == 2 for p in past + pv):
+        return False
+    rows = [row for p in past for row in p]
+    if not all(type(r) is list and len(r) == 2 for r in rows):
+        return False
+    vals = [d[k] for d in st for k in keys]
+    xy = [v for r in rows for v in r]
+    flags = [d[k] for d in sv for k in keys] + [v for p in pv for v in p]
+    if not set(map(type, vals + xy)) <= {int, float} or not set(map(type, flags)) <= {bool}:
+        return False
+    try:
+        a = np.array(vals, dtype=np.float64).reshape(n, len(keys))
+        b = np.array(xy, dtype=np.float64).reshape(n, 2, 2)
+    except OverflowError:
+        return False
+    ok = np.array(flags, dtype=bool)
+    ok_st, ok_past = ok[:n * len(keys)].reshape(n, len(keys)), ok[n * len(keys):].reshape(n, 2)
+    for x in (a, b):
+        if not np.isfinite(x).all() or (np.abs(x) > MAX_ABS_VALUE).any():
+            return False
+    return not ((~ok_st & (a != 0)).any() or (~ok_past[:, :, None] & (b != 0)).any())
+
+
+def _points(value: Any, f: str, rec: str, field: str, min_points: int, pending: list | None = None) -> np.ndarray:
+    """The [x, y] points ``value`` as an array; ``pending``: a list to put it in, its finiteness left to
+    the caller (one check for a whole map, not one per line)."""
     try:
         a = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         a = None
-    if a is None or a.ndim != 2 or a.shape[1] != 2 or len(a) < min_points or not np.isfinite(a).all():
+    if pending is not None and a is not None:
+        pending.append(a.reshape(-1))
+    if (a is None or a.ndim != 2 or a.shape[1] != 2 or len(a) < min_points
+            or (pending is None and not np.isfinite(a).all())):
         raise input_error(f"expected a list of at least {min_points} [x, y] points", f, rec, field)
     return a
 
 
-def _polygons(polys: Any, f: str, rec: str, field: str) -> tuple:
+def _polygons(polys: Any, f: str, rec: str, field: str, pending: list | None = None) -> tuple:
     """A list of polygons (each a non-empty list of rings of >= 3 points), checked."""
     if not isinstance(polys, list):
         raise input_error("expected a list of polygons (lists of rings)", f, rec, field)
@@ -87,11 +136,11 @@ def _polygons(polys: Any, f: str, rec: str, field: str) -> tuple:
     for i, poly in enumerate(polys):
         if not isinstance(poly, list) or not poly:
             raise input_error("expected a polygon: a list of rings, exterior first", f, rec, f"{field}[{i}]")
-        out.append(tuple(_points(r, f, rec, f"{field}[{i}]", 3) for r in poly))
+        out.append(tuple(_points(r, f, rec, f"{field}[{i}]", 3, pending) for r in poly))
     return tuple(out)
 
 
-def _lanes(raw: Any, f: str, rec: str) -> tuple[MapLane, ...]:
+def _lanes(raw: Any, f: str, rec: str, pending: list | None = None) -> tuple[MapLane, ...]:
     """A version-4 map's ``lanes``, checked field by field (``map.lanes[i].centerline[j]`` on error)."""
     if not isinstance(raw, list):
         raise input_error("expected a list of lanes (required since version 4)", f, rec, "map.lanes")
@@ -108,38 +157,54 @@ def _lanes(raw: Any, f: str, rec: str) -> tuple[MapLane, ...]:
         seen.add(tok)
         if ln.get("kind") not in LANE_KINDS:
             raise input_error(f"{ln.get('kind')!r} is not one of {LANE_KINDS}", f, rec, f"{name}.kind")
-        polys = _polygons(ln.get("polygons"), f, rec, f"{name}.polygons")
+        polys = _polygons(ln.get("polygons"), f, rec, f"{name}.polygons", pending)
         pieces = ln.get("centerline")
         if not isinstance(pieces, list):
             raise input_error("expected a list of centreline pieces (lists of [x, y] points)", f, rec,
                               f"{name}.centerline")
         out.append(MapLane(tok, ln["kind"], polys,
-                           tuple(_points(p, f, rec, f"{name}.centerline[{j}]", 2) for j, p in enumerate(pieces))))
+                           tuple(_points(p, f, rec, f"{name}.centerline[{j}]", 2, pending)
+                                 for j, p in enumerate(pieces))))
     return tuple(out)
 
 
 def parse_sample_map(raw: Any, f: str, rec: str, version: int = GT_VERSION) -> SampleMap:
     """Validate one sample's ``map`` object (see :class:`SampleMap`) of a file of ``version``: from
-    version 4 on ``lanes`` and ``intersections`` are required and read; before, they are not read."""
+    version 4 on ``lanes`` and ``intersections`` are required and read; before, they are not read.
+
+    The points of all its lines are checked to be finite at once; when anything is wrong, the map is
+    read again line by line, so that the error named is the first in the map's order."""
+    pending: list = []
+    try:
+        out = _sample_map(raw, f, rec, version, pending)
+        if not pending or np.isfinite(np.concatenate(pending)).all():
+            return out
+    except InputError:
+        pass
+    return _sample_map(raw, f, rec, version, None)  # raises the first error
+
+
+def _sample_map(raw: Any, f: str, rec: str, version: int, pending: list | None) -> SampleMap:
     if not isinstance(raw, dict):
         raise input_error("expected an object", f, rec, "map")
     loc = raw.get("location")
     if not isinstance(loc, str):
         raise input_error("expected the map location name", f, rec, "map.location")
-    drivable = _polygons(raw.get("drivable_area"), f, rec, "map.drivable_area")
-    parts = _polygons(raw["drivable_area_parts"], f, rec, "map.drivable_area_parts") if "drivable_area_parts" in raw else None
+    drivable = _polygons(raw.get("drivable_area"), f, rec, "map.drivable_area", pending)
+    parts = (_polygons(raw["drivable_area_parts"], f, rec, "map.drivable_area_parts", pending)
+             if "drivable_area_parts" in raw else None)
     layers = {}
     for name in ("road_boundary", "lane_divider", "road_divider"):
         lines = raw.get(name, [])
         if not isinstance(lines, list):
             raise input_error("expected a list of lines", f, rec, f"map.{name}")
-        layers[name] = tuple(_points(ln, f, rec, f"map.{name}[{i}]", 2) for i, ln in enumerate(lines))
+        layers[name] = tuple(_points(ln, f, rec, f"map.{name}[{i}]", 2, pending) for i, ln in enumerate(lines))
     lanes = intersections = None
     if version >= 4:
-        lanes = _lanes(raw.get("lanes"), f, rec)
+        lanes = _lanes(raw.get("lanes"), f, rec, pending)
         if "intersections" not in raw:
             raise input_error("expected a list of polygons (required since version 4)", f, rec, "map.intersections")
-        intersections = _polygons(raw["intersections"], f, rec, "map.intersections")
+        intersections = _polygons(raw["intersections"], f, rec, "map.intersections", pending)
     offset = raw.get(YAW_OFFSET_KEY, 0.0)
     if type(offset) not in (int, float) or not math.isfinite(offset) or abs(offset) > MAX_YAW_OFFSET_RAD:
         raise input_error(f"expected a finite angle in radians of at most pi in magnitude, "

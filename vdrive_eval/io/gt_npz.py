@@ -6,17 +6,20 @@ file by :func:`load_groundtruth_npz` (never unpickled: :func:`vdrive_eval.io.fil
 
 from __future__ import annotations
 
-import re
+import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from vdrive_eval.errors import InputError, input_error
+from vdrive_eval.errors import input_error
 from vdrive_eval.io.files import require_file
-from vdrive_eval.io.gt_fields import _num, check_ego_fields, parse_sample_map
+from vdrive_eval.io.gt_fields import _num, check_ego_fields, ego_fields_plain
 from vdrive_eval.io.gt_model import (
     GT_FORMAT, GT_VERSION, GT_VERSIONS, GroundTruth, MapText, _compact_json, record_map, shared_strings,
+)
+from vdrive_eval.io.gt_npz_records import (
+    MAP_PLACEHOLDER, decode_strings, npz_json, records_layout1, records_layout2, split_maps,
 )
 from vdrive_eval.types import COMMANDS
 
@@ -25,32 +28,99 @@ _ARRAYS = ("tokens", "scenes", "commands", "timestamps_us", "lidar_to_ego", "ego
            "footprint_offset_m", "agent_sample", "agent_category", "agent_instance", "agent_size",
            "agent_present", "agent_future")
 
+#: The archive's layout (``header.layout``; a file without it is layout 1, still read). Layout 2 keeps
+#: each sample's map text apart from its record (``maps``: the texts one after the other, ``map_ends``:
+#: where each sample's ends; its record holds ``"map":0`` in its place), so a cached run neither parses
+#: nor re-encodes the maps' numbers to split them from the records; and it stores the agents' category
+#: names and instance tokens, which repeat over the agents, as codes into their distinct values
+#: (``agent_category_names`` + ``agent_category_codes``, the names in order of first appearance):
+#: 4-byte codes, not a 4-byte-a-character fixed-width string per agent (at 20,000 samples, 236 of the
+#: 591 MB of layout 1).
+NPZ_LAYOUT = 2
+#: the string arrays stored as codes into their distinct values (layout 2)
+_CODED = ("agent_category", "agent_instance")
+def member_names(counted: bool) -> list[str]:
+    """The arrays of a layout-2 archive after ``header`` and ``records``, in the order they are written
+    (``counted``: with the agents' point counts)."""
+    out = ["maps", "map_ends"]
+    for k in _ARRAYS:
+        out += [k + "_names", k + "_codes"] if k in _CODED else [k]
+    return out + (["agent_lidar_pts", "agent_radar_pts"] if counted else [])
+
+
+def npz_header(frame: str, dt_s: float, horizon: int, length_m: float, width_m: float, version: int) -> dict:
+    """The ``header`` member's object (``version`` is the ground truth's own, kept as ``source_version``)."""
+    return {"format": GT_FORMAT + "+npz", "version": GT_VERSION, "layout": NPZ_LAYOUT, "source_version": version,
+            "frame": frame, "dt_s": dt_s, "horizon": horizon, "ego_length_m": length_m, "ego_width_m": width_m}
+
+
+def record_parts(s: dict[str, Any], version: int) -> tuple[bytes, bytes]:
+    """A sample record as layout 2 stores it: (its JSON without the agents, its map's text or b"").
+    From version 2 on, a map (an object, or the :class:`MapText` it is kept as) is written apart and
+    the record holds ``"map":0`` in its place; before, maps are not read, and a ``map`` key is an
+    extra key written with the record."""
+    m = s.get("map")
+    if version >= 2 and m is not None:
+        text = m if type(m) is MapText else _compact_json(m)
+        rec = {k: MAP_PLACEHOLDER if k == "map" else v for k, v in s.items() if k != "agents"}
+        return json.dumps(rec, separators=(",", ":")).encode("utf-8"), text.encode("utf-8")
+    rec = {k: record_map(s) if type(v) is MapText else v for k, v in s.items() if k != "agents"}
+    return json.dumps(rec, separators=(",", ":")).encode("utf-8"), b""
+
+
+class StringCoder:
+    """Codes of a string array into its distinct values, numbered in order of first appearance (over
+    every array given to :meth:`codes`, in turn: the chunks of one column give the codes of the whole)."""
+
+    def __init__(self) -> None:
+        self.index: dict[str, int] = {}
+
+    def codes(self, arr: Any) -> np.ndarray:
+        index = self.index
+        values = arr.tolist() if isinstance(arr, np.ndarray) else list(arr)
+        return np.fromiter((index.setdefault(v, len(index)) for v in values), dtype=np.int32, count=len(values))
+
+    def names(self) -> np.ndarray:
+        """The distinct values as a fixed-width string array (what ``np.savez`` makes of their list)."""
+        return np.array(list(self.index), dtype=str) if self.index else np.array([], dtype="<U1")
+
 
 def save_groundtruth_npz(gt: GroundTruth, path: str | Path) -> Path:
-    """Write the compact binary form (``.npz``) of a validated ground truth, atomically.
+    """Write the compact binary form (``.npz``, layout :data:`NPZ_LAYOUT`) of a validated ground truth,
+    atomically.
 
-    It holds the arrays plus the sample records without their agents (JSON), uncompressed, and loads
-    an order of magnitude faster than the JSON interchange file.
+    It holds the arrays plus the sample records without their agents (JSON) and their maps (JSON, apart),
+    uncompressed, and loads an order of magnitude faster than the JSON interchange file.
     """
-    import json  # noqa: PLC0415
-
     from vdrive_eval.io.files import write_bytes_atomic  # noqa: PLC0415
 
-    header = {"format": GT_FORMAT + "+npz", "version": GT_VERSION, "source_version": gt.version,
-              "frame": gt.frame, "dt_s": gt.dt_s,
-              "horizon": gt.horizon, "ego_length_m": gt.ego_length_m, "ego_width_m": gt.ego_width_m}
-    arrays = {k: np.asarray(getattr(gt, k)) for k in _ARRAYS}
+    header = npz_header(gt.frame, gt.dt_s, gt.horizon, gt.ego_length_m, gt.ego_width_m, gt.version)
+    # the records as UTF-8 bytes: a numpy string array would take 4 bytes a character
+    recs, maps = zip(*(record_parts(s, gt.version) for s in gt.samples)) if gt.samples else ((), ())
+    arrays: dict[str, Any] = {"records": np.frombuffer(_json_list(recs), dtype=np.uint8),
+                              "maps": np.frombuffer(b"".join(maps), dtype=np.uint8),
+                              "map_ends": np.cumsum([len(m) for m in maps], dtype=np.int64)}
+    del recs, maps
+    for k in _ARRAYS:
+        if k in _CODED:
+            coder = StringCoder()
+            codes = coder.codes(getattr(gt, k))
+            arrays[k + "_names"], arrays[k + "_codes"] = coder.names(), codes
+        elif k in ("tokens", "scenes", "commands"):
+            arrays[k] = _AsStr(np.asarray(getattr(gt, k)))  # converted as np.savez reaches it
+        else:
+            arrays[k] = np.asarray(getattr(gt, k))
     if gt.has_point_counts:
         arrays["agent_lidar_pts"] = gt.agent_lidar_pts
         arrays["agent_radar_pts"] = gt.agent_radar_pts
-    for k in ("tokens", "scenes", "commands", "agent_category", "agent_instance"):
-        arrays[k] = _AsStr(arrays[k])  # converted as np.savez reaches it: one string copy at a time
-    # stored, not deflated: inflating was a third of the load time, and the disk is cheaper than the CPU
-    # the records as UTF-8 bytes: a numpy string array would take 4 bytes a character
-    text = _records_json(gt.samples).encode("utf-8")
+    # stored, not deflated: inflating was a third of the load time, and the disk is cheaper than the CPU;
     # written straight into the temporary file (the bytes np.savez gives a BytesIO), not held in memory
-    return write_bytes_atomic(path, lambda fh: np.savez(fh, header=np.array(json.dumps(header)),
-                                                        records=np.frombuffer(text, dtype=np.uint8), **arrays))
+    return write_bytes_atomic(path, lambda fh: np.savez(fh, header=np.array(json.dumps(header)), **arrays))
+
+
+def _json_list(items: Any) -> bytes:
+    """The JSON list of items that are each the JSON text (bytes) of one value, compact."""
+    return b"[" + b",".join(items) + b"]"
 
 
 class _AsStr:
@@ -65,161 +135,56 @@ class _AsStr:
         return out if dtype is None else out.astype(dtype)
 
 
-def _records_json(samples) -> str:
-    """``json.dumps([records without agents], separators=(",", ":"))``, each :class:`MapText` written as the
-    JSON object whose text it is (the same bytes as before it was kept as text), one record at a time."""
-    import json  # noqa: PLC0415
-
-    enc = json.JSONEncoder(separators=(",", ":")).encode  # json.dumps' defaults
-    out = []
-    for s in samples:
-        if any(type(v) is MapText for v in s.values()) and all(type(k) is str for k in s):
-            out.append("{" + ",".join(f"{enc(k)}:{v if type(v) is MapText else enc(v)}"
-                                      for k, v in s.items() if k != "agents") + "}")
-        else:
-            out.append(enc({k: record_map(s) if type(v) is MapText else v for k, v in s.items() if k != "agents"}))
-    return "[" + ",".join(out) + "]"
-
-
 def _load_npz(path: Path) -> GroundTruth:
     from vdrive_eval.io.files import read_npz  # noqa: PLC0415
 
     # archive-level checks (zip, sizes, object arrays) in read_npz; field checks in _check_npz
-    z = read_npz(path, ("header", "records") + _ARRAYS, ("agent_lidar_pts", "agent_radar_pts"),
+    plain = tuple(k for k in _ARRAYS if k not in _CODED)
+    coded = tuple(k + e for k in _CODED for e in ("_names", "_codes"))
+    z = read_npz(path, ("header", "records") + plain, ("maps", "map_ends") + coded + _CODED
+                 + ("agent_lidar_pts", "agent_radar_pts"),
                  what="a vdrive-eval compact ground-truth file (vdrive-eval gt pack)")
-    header = _npz_json(z.pop("header"), path, "header")
+    header = npz_json(z.pop("header"), path, "header")
     if not isinstance(header, dict):
         raise input_error("expected a JSON object", path, field="header")
     if header.get("format") != GT_FORMAT + "+npz" or header.get("version") not in GT_VERSIONS:
         raise input_error(f"format {header.get('format')!r} v{header.get('version')} is not supported", path, field="format")
+    layout = header.get("layout", 1)
+    if type(layout) is not int or layout not in (1, NPZ_LAYOUT):
+        raise input_error(f"layout {layout!r} is not supported (1 or {NPZ_LAYOUT})", path, field="header.layout")
+    for k in (("maps", "map_ends") + coded if layout == 2 else _CODED):
+        if k not in z:
+            raise input_error(f"not a vdrive-eval compact ground-truth file of layout {layout}: it has no array {k!r}",
+                              path)
     version = header.get("source_version", header.get("version"))
-    # one record at a time, each map parsed and kept as its text: never all the records' nested lists at once
-    records, maps, map_error = _npz_records(z.pop("records"), path, version if version in GT_VERSIONS else 1)
+    if layout == 1:
+        # one record at a time, each map parsed and kept as its text: never all the records' nested lists at once
+        records, maps, map_error = records_layout1(z.pop("records"), path, version if version in GT_VERSIONS else 1)
+    else:
+        records, maps, map_error = records_layout2(z.pop("records"), path), [], None
+        map_text, map_ends = z.pop("maps"), z.pop("map_ends")
+        strings = {k: (z.pop(k + "_names"), z.pop(k + "_codes")) for k in _CODED}
     arrays = z
     _check_npz(header, records, arrays, path)
+    if layout == 2:
+        for k, (names, codes) in strings.items():
+            arrays[k] = decode_strings(names, codes, len(arrays["agent_sample"]), path, k)
+        if version >= 2:
+            maps, map_error = split_maps(records, map_text, map_ends, path, version)
+        elif map_ends.shape != (len(records),) or map_text.size:
+            raise input_error("a file of version 1 has no maps: expected none", path, field="maps")
     if map_error is not None:  # after the checks above, as when the maps were parsed after them
         raise map_error
     for k in ("tokens", "scenes", "commands"):
         arrays[k] = arrays[k].astype(object)
-    for k in ("agent_category", "agent_instance"):  # one object per category name, per instance token
-        arrays[k] = shared_strings(arrays[k])
+    if layout == 1:
+        for k in _CODED:  # one object per category name, per instance token
+            arrays[k] = shared_strings(arrays[k])
     version = int(version)
     return GroundTruth(source=str(path), frame=header["frame"], dt_s=header["dt_s"], horizon=header["horizon"],
                        ego_length_m=header["ego_length_m"], ego_width_m=header["ego_width_m"],
                        samples=tuple(records), version=version,
                        maps=tuple(maps) if any(m is not None for m in maps) else None, **arrays)
-
-
-def _npz_records(arr: np.ndarray, path: Path, version: int) -> tuple[Any, list, Exception | None]:
-    """The ``records`` of the compact form read one record at a time: (records, their SampleMaps
-    ([] before version 2), the first map's InputError or None). Each version-2+ record's map becomes
-    its :class:`MapText` once parsed, so that the nested lists of all the maps never exist at once.
-    Whatever the record-by-record scan does not take is read whole by :func:`_npz_json` (which names
-    what is wrong, or gives what :func:`_check_npz` refuses)."""
-    import json  # noqa: PLC0415
-
-    from vdrive_eval.io.files import _parse_float, _parse_int, _reject_constant  # noqa: PLC0415
-
-    take = _MapTaker(str(path), version)
-    text = None
-    if arr.dtype == np.uint8 and arr.ndim == 1:
-        try:
-            text = str(memoryview(np.ascontiguousarray(arr)), "utf-8")
-        except UnicodeDecodeError:
-            text = None  # _npz_json names the byte
-    if text is None:
-        records = _npz_json(arr, path, "records")
-        return take.all(records), take.maps, take.error
-    del arr
-    scan = json.JSONDecoder(parse_constant=_reject_constant, parse_float=_parse_float, parse_int=_parse_int).scan_once
-    ws = _JSON_WS.match
-    records = []
-    try:
-        i = ws(text, 0).end()
-        if text[i:i + 1] != "[":
-            raise ValueError("not a list")
-        i = ws(text, i + 1).end()
-        if text[i:i + 1] == "]":
-            i += 1
-        else:
-            while True:
-                r, i = scan(text, i)
-                if type(r) is not dict:
-                    raise ValueError("not an object")
-                records.append(take(r))
-                i = ws(text, i).end()
-                if text[i:i + 1] == "]":
-                    i += 1
-                    break
-                if text[i:i + 1] != ",":
-                    raise ValueError("expected , or ]")
-                i = ws(text, i + 1).end()
-        if ws(text, i).end() != len(text):
-            raise ValueError("extra data")
-    except (ValueError, StopIteration, RecursionError):
-        del records
-        take = _MapTaker(str(path), version)
-        records = _npz_json(np.frombuffer(text.encode("utf-8"), dtype=np.uint8), path, "records")
-        return take.all(records), take.maps, take.error
-    return records, take.maps, take.error
-
-
-class _MapTaker:
-    """Parses each record's map (version 2 and later) into ``maps`` and keeps it as its MapText; the first
-    map error is kept in ``error`` (raised after the record checks, which come first)."""
-
-    def __init__(self, f: str, version: int) -> None:
-        self.f, self.version, self.maps, self.error = f, version, [], None
-
-    def __call__(self, r: dict) -> dict:
-        if self.version < 2:
-            return r
-        raw = r.get("map")
-        if raw is None:
-            self.maps.append(None)
-            return r
-        if self.error is None:
-            try:
-                self.maps.append(parse_sample_map(raw, self.f, f"sample '{r.get('token')}'", self.version))
-            except InputError as exc:
-                self.error = exc
-        if isinstance(raw, dict):
-            r["map"] = MapText(_compact_json(raw))
-        return r
-
-    def all(self, records: Any) -> Any:
-        """Every record of a whole-parsed ``records`` (left as it is when it is not a list of objects)."""
-        if isinstance(records, list) and all(type(r) is dict for r in records):
-            return [self(r) for r in records]
-        return records
-
-
-_JSON_WS = re.compile(r"[ \t\n\r]*")
-
-
-def _npz_json(arr: np.ndarray, path: Path, key: str) -> Any:
-    """The JSON text stored in ``key`` of the compact form, parsed strictly: a 0-d string array, or
-    (the records since the uncompressed form) a 1-d uint8 array of UTF-8 bytes."""
-    import json  # noqa: PLC0415
-
-    if arr.dtype == np.uint8 and arr.ndim == 1:
-        try:
-            text = arr.tobytes().decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise input_error(f"is not UTF-8 text: byte 0x{arr[exc.start]:02x} at offset {exc.start}", path,
-                              field=key) from None
-    elif arr.dtype.kind != "U" or arr.ndim != 0:
-        raise input_error(f"expected a JSON string, got an array {arr.dtype} of shape {arr.shape}", path, field=key)
-    else:
-        text = str(arr)
-    try:
-        from vdrive_eval.io.files import _parse_float, _parse_int, _reject_constant  # noqa: PLC0415
-
-        return json.loads(text, parse_constant=_reject_constant, parse_float=_parse_float, parse_int=_parse_int)
-    except RecursionError:
-        raise input_error("JSON nested too deeply to read", path, field=key) from None
-    except ValueError as exc:
-        raise input_error(f"malformed JSON: {exc}", path, field=key) from None
 
 
 def _check_npz(header: dict, records: Any, a: dict[str, np.ndarray], path: Path) -> None:
@@ -290,7 +255,11 @@ def _check_npz(header: dict, records: Any, a: dict[str, np.ndarray], path: Path)
             raise input_error("point counts must be >= 0 (-1: box absent)", f, field=k)
     if not isinstance(records, list) or len(records) != n:
         raise input_error(f"expected a list of {n} sample records", f, field="records")
-    for i, (r, tok) in enumerate(zip(records, a["tokens"].tolist())):
+    tokens = a["tokens"].tolist()
+    if (all(type(r) is dict and r.get("token") == tok for r, tok in zip(records, tokens))
+            and (source_version < 3 or ego_fields_plain(records))):
+        return
+    for i, (r, tok) in enumerate(zip(records, tokens)):  # one by one: the first error, named
         if not isinstance(r, dict) or r.get("token") != tok:
             raise input_error(f"record {i} does not belong to sample {tok!r}", f, field="records")
         if source_version >= 3:
@@ -309,4 +278,7 @@ def _row_blocks(arr: np.ndarray, elements: int = 1 << 20):
 
 def load_groundtruth_npz(path: str | Path) -> GroundTruth:
     """Read and validate the compact ``.npz`` form (:func:`vdrive_eval.io.gt_load.load_groundtruth` reads either form)."""
-    return _load_npz(require_file(Path(path), "a .npz ground truth"))
+    from vdrive_eval.io.json_fast import collector_paused  # noqa: PLC0415
+
+    with collector_paused():  # what it builds holds no cycles: a fifth of the time went to walking it
+        return _load_npz(require_file(Path(path), "a .npz ground truth"))

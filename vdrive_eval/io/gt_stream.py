@@ -18,17 +18,17 @@ from __future__ import annotations
 
 import codecs
 import dataclasses
-import gc
 import hashlib
 import json
 import re
-from contextlib import contextmanager
 from json import scanner
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
+from vdrive_eval.io.files import file_sha256, remember_sha256, stat_key
+from vdrive_eval.io.json_fast import _OVERLAP, _orjson_loads, collector_paused, suspect_numbers  # noqa: F401  (their home)
 from vdrive_eval.io.groundtruth import shared_strings
 
 #: samples per strict conversion (and per array block); any value gives the same arrays.
@@ -37,50 +37,6 @@ CHUNK_SAMPLES = 512
 READ_BYTES = 4 << 20
 
 _WS = re.compile(r"[ \t\n\r]*")
-# Numbers the strict reader's parse hooks may refuse: an integer of 19 or more digits (beyond what an
-# int64 or a float holds exactly) or an exponent of three or more digits (it can overflow to inf).
-# With every digit mapped to "0" both are literal searches; each hit is then checked to be a number
-# (its digit run ends at a JSON delimiter), so a hex token inside a string is not one. A hit only
-# sends the file down the strict path: a false alarm costs time, never a result.
-_TO_ZERO = bytes.maketrans(b"123456789E", b"000000000e")
-# literal-prefix regexes: the engine's prefix search is linear, where bytes.find degrades on text
-# that is mostly "0" after the mapping
-_LONG_RUN = re.compile(b"0" * 19)
-_BIG_EXP = re.compile(rb"0e\+?000")
-_DELIM = frozenset(b" \t\n\r,]}")
-_OVERLAP = 40
-
-
-def _run_end(t: bytes, j: int) -> int:
-    while j < len(t) and t[j] == 0x30:
-        j += 1
-    return j
-
-
-def suspect_numbers(data: bytes) -> bool:
-    """Whether ``data`` may hold a number that the strict JSON reader refuses (see above).
-
-    A digit run that reaches the end of ``data`` is left to the next call, whose data starts with
-    the last ``_OVERLAP`` bytes of this one."""
-    t = data.translate(_TO_ZERO)
-    for pat in (_LONG_RUN, _BIG_EXP):
-        for m in pat.finditer(t):
-            j = _run_end(t, m.end())
-            if j == len(t) or t[j] not in _DELIM:
-                continue  # inside a string (or cut: the next call sees it)
-            i = m.start()
-            while pat is _LONG_RUN and i > 0 and t[i - 1] == 0x30:
-                i -= 1
-            if pat is _LONG_RUN and i > 0 and t[i - 1] == 0x2E:
-                continue  # the digits of a fraction: any length is a finite float
-            return True
-    return False
-
-
-try:  # optional: parses a sample record about 2.5x faster than the standard library
-    from orjson import loads as _orjson_loads
-except ImportError:  # pragma: no cover - depends on the environment
-    _orjson_loads = None
 #: a samples-list line longer than this is not tried with orjson (a file written on one line).
 _LINE_MAX = 8 << 20
 #: a value is taken only when this many characters follow it in the window (or the file has ended).
@@ -93,18 +49,6 @@ class _Fallback(Exception):
 
 def _reject_constant(name: str) -> float:
     raise ValueError(f"non-finite number {name} is not allowed")
-
-
-@contextmanager
-def collector_paused() -> Iterator[None]:
-    """Pause the cyclic garbage collector (parsed JSON holds no cycles; its young objects need no walk)."""
-    was = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was:
-            gc.enable()
 
 
 class _Reader:
@@ -267,17 +211,6 @@ def _join(vals: list) -> np.ndarray:
     return out
 
 
-def file_digest(path: Path) -> str:
-    """SHA-256 of the file's bytes (hex)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while True:
-            data = fh.read(READ_BYTES)
-            if not data:
-                return h.hexdigest()
-            h.update(data)
-
-
 def load_json(path: Path, digest=None):
     """The ground truth in the JSON file ``path``, or None when the strict reader must decide.
 
@@ -384,10 +317,10 @@ def cache_dir() -> Path | None:
 def _code_tag() -> str:
     """Short hash of the code that reads and writes ground truth (a new version never reads an old copy)."""
     from vdrive_eval._version import __version__  # noqa: PLC0415
-    from vdrive_eval.io import files, groundtruth, gt_fields, gt_json, gt_model, gt_npz  # noqa: PLC0415
+    from vdrive_eval.io import files, groundtruth, gt_fields, gt_json, gt_model, gt_npz, json_fast  # noqa: PLC0415
 
     h = hashlib.sha256(__version__.encode() + np.__version__.encode())
-    for mod in (files, groundtruth, gt_model, gt_fields, gt_json, gt_npz):
+    for mod in (files, groundtruth, gt_model, gt_fields, gt_json, gt_npz, json_fast):
         h.update(Path(mod.__file__).read_bytes())
     h.update(Path(__file__).read_bytes())
     return h.hexdigest()[:12]
@@ -499,7 +432,7 @@ def load_json_fast(path: Path):
     entry = _read_index(index)
     if entry.get("size") == st.st_size and entry.get("mtime_ns") == st.st_mtime_ns:
         try:
-            cached = folder / f"gt-{file_digest(path)}-{tag}.npz"
+            cached = folder / f"gt-{file_sha256(path)}-{tag}.npz"
         except OSError:
             return load_json(path)
         if cached.is_file():
@@ -510,9 +443,11 @@ def load_json_fast(path: Path):
                 cache_notice(f"the cached compact copy of {path} does not read ({reason}); writing it again")
                 _unlink(cached)
     digest = hashlib.sha256()
+    before = stat_key(path)
     gt = load_json(path, digest=digest)
     if gt is None:
         return None
+    remember_sha256(path, before, digest.hexdigest())  # the manifest's hash of the file
     cached = folder / f"gt-{digest.hexdigest()}-{tag}.npz"
     prev = _indexed_copy(entry, folder)
     if prev is not None and prev.name != cached.name and prev.name.endswith(f"-{tag}.npz"):

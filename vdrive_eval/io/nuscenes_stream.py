@@ -33,6 +33,7 @@ import numpy as np
 
 from vdrive_eval.errors import InputError, input_error
 from vdrive_eval.io.files import atomic_output
+from vdrive_eval.io.gt_npz import _ARRAYS, record_parts
 
 #: records per batch of a streamed table.
 BATCH_RECORDS = 8192
@@ -323,6 +324,7 @@ def write_npz(path: str | os.PathLike, head: dict[str, Any], samples: Iterable[d
     counts = Counts()
     parts: list[dict[str, np.ndarray]] = []
     records: list[bytes] = []
+    maps: list[bytes] = []
     tokens: set[str] = set()
     counted: bool | None = None
     version = None
@@ -349,15 +351,17 @@ def write_npz(path: str | os.PathLike, head: dict[str, Any], samples: Iterable[d
                 raise refused(None)
         version = gt.version
         n_before = sum(len(p["tokens"]) for p in parts)
-        arrays = {k: np.asarray(getattr(gt, k)) for k in _arrays()}
+        arrays = {k: np.asarray(getattr(gt, k)) for k in _ARRAYS}
         arrays["agent_sample"] = arrays["agent_sample"] + n_before
         if gt.has_point_counts:
             arrays["agent_lidar_pts"] = gt.agent_lidar_pts
             arrays["agent_radar_pts"] = gt.agent_radar_pts
         parts.append(arrays)
-        # the records without their agents, as save_groundtruth_npz writes them
-        records.extend(json.dumps({k: v for k, v in s.items() if k != "agents"}, separators=(",", ":")).encode("utf-8")
-                       for s in buf)
+        # the records without their agents and their maps apart, as save_groundtruth_npz writes them
+        for s in gt.samples:
+            rec, text = record_parts(s, gt.version)
+            records.append(rec)
+            maps.append(text)
         buf.clear()
 
     it = iter(samples)
@@ -373,29 +377,21 @@ def write_npz(path: str | os.PathLike, head: dict[str, Any], samples: Iterable[d
         close = getattr(it, "close", None)
         if close is not None:
             close()
-    _write_archive(path, head, version, parts, records, bool(counted))
+    _write_archive(path, head, version, parts, records, maps, bool(counted))
     return counts
 
 
-def _arrays() -> tuple[str, ...]:
-    from vdrive_eval.io.gt_npz import _ARRAYS  # noqa: PLC0415
-
-    return _ARRAYS
-
-
 def _write_archive(path: str | os.PathLike, head: dict[str, Any], version: int, parts: list[dict[str, np.ndarray]],
-                   records: list[bytes], counted: bool) -> None:
+                   records: list[bytes], maps: list[bytes], counted: bool) -> None:
     """The members of :func:`vdrive_eval.io.groundtruth.save_groundtruth_npz`, in its order, each
-    written from the chunks' pieces."""
+    written from the chunks' pieces (the coded strings numbered over all the chunks, in turn)."""
     import zipfile  # noqa: PLC0415
 
-    from vdrive_eval.io.groundtruth import GT_FORMAT, GT_VERSION  # noqa: PLC0415
+    from vdrive_eval.io.gt_npz import StringCoder, member_names, npz_header  # noqa: PLC0415
 
-    header = {"format": GT_FORMAT + "+npz", "version": GT_VERSION, "source_version": version,
-              "frame": head["frame"], "dt_s": head["dt_s"], "horizon": head["horizon"],
-              "ego_length_m": head["ego"]["length_m"], "ego_width_m": head["ego"]["width_m"]}
-    names = list(_arrays()) + (["agent_lidar_pts", "agent_radar_pts"] if counted else [])
-    text_fields = ("tokens", "scenes", "commands", "agent_category", "agent_instance")
+    header = npz_header(head["frame"], head["dt_s"], head["horizon"], head["ego"]["length_m"],
+                        head["ego"]["width_m"], version)
+    text_fields = ("tokens", "scenes", "commands")
     with atomic_output(path, WRITE_BUFFER) as fh:
         zf = zipfile.ZipFile(fh, mode="w", compression=zipfile.ZIP_STORED, allowZip64=True)
         try:
@@ -404,7 +400,21 @@ def _write_archive(path: str | os.PathLike, head: dict[str, Any], version: int, 
             n_bytes = sum(map(len, records)) + max(len(records) - 1, 0) + 2
             _member(zf, "records", np.dtype(np.uint8), (n_bytes,), _record_text(records))
             records.clear()
-            for name in names:
+            ends = np.cumsum([len(m) for m in maps], dtype=np.int64)
+            _member(zf, "maps", np.dtype(np.uint8), (int(ends[-1]) if len(ends) else 0,), maps)
+            maps.clear()
+            _member(zf, "map_ends", ends.dtype, ends.shape, [ends])
+            for name in member_names(counted)[2:]:
+                if name.endswith("_names"):
+                    continue  # written with its codes, which number them
+                if name.endswith("_codes"):
+                    field = name.removesuffix("_codes")
+                    coder = StringCoder()
+                    codes = [coder.codes(p.pop(field)) for p in parts]
+                    names = coder.names()
+                    _member(zf, field + "_names", names.dtype, names.shape, [names])
+                    _member(zf, name, np.dtype(np.int32), (sum(map(len, codes)),), codes)
+                    continue
                 pieces = [p[name] for p in parts if name in p]
                 if name in text_fields:
                     width = max(np.asarray(a).astype(str).dtype.itemsize for a in pieces)

@@ -21,18 +21,9 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 from vdrive_eval.coverage import split_sha256  # noqa: F401  (its one owner: the coverage block hashes it too)
+from vdrive_eval.io.files import file_sha256  # noqa: F401  (hashed once per content in a process)
 
 MANIFEST_VERSION = 1
-_BLOCK = 1 << 20
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    """sha256 of a file's bytes (what ``sha256sum`` prints)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(_BLOCK), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def content_sha256(obj: Any) -> str:
