@@ -13,6 +13,7 @@ from dataclasses import replace
 from functools import partial
 
 import numpy as np
+import orjson
 import pytest
 
 from vdrive_eval.errors import InputError
@@ -88,6 +89,11 @@ def _members(path) -> dict:
         return {i.filename[:-4]: np.load(io.BytesIO(z.read(i.filename))) for i in z.infolist()}
 
 
+def _encoded(records: list) -> bytes:
+    """The records member as the writer encodes it: a JSON list of each record's orjson bytes."""
+    return b"[" + b",".join(orjson.dumps(r) for r in records) + b"]"
+
+
 def _layout2(raw: dict) -> tuple[bytes, bytes, list[int]]:
     """(records, maps, map_ends) of layout 2 for ``raw``, written here from the samples as read."""
     recs, texts = [], []
@@ -95,7 +101,7 @@ def _layout2(raw: dict) -> tuple[bytes, bytes, list[int]]:
         m = s.get("map")
         texts.append(b"" if m is None else json.dumps(m, separators=(",", ":")).encode())
         recs.append({k: (0 if k == "map" and m is not None else v) for k, v in s.items()})
-    return json.dumps(recs, separators=(",", ":")).encode(), b"".join(texts), np.cumsum([len(t) for t in texts]).tolist()
+    return _encoded(recs), b"".join(texts), np.cumsum([len(t) for t in texts]).tolist()
 
 
 def _as_layout1(members: dict, raw: dict) -> dict:
@@ -169,9 +175,9 @@ def test_every_reader_keeps_the_map_once(tmp_path, monkeypatch, version):
 
 
 def test_the_npz_writer_writes_the_records_as_read(tmp_path):
-    """Layout 2 holds json.dumps of the records as read with "map":0 in each map's place, the maps'
-    compact texts one after the other and where each ends, byte for byte: and packing the packed form
-    gives the same file."""
+    """Layout 2 holds the records as read (each record's compact JSON, orjson's) with "map":0 in each
+    map's place, the maps' compact texts (json.dumps', as read) one after the other and where each
+    ends, byte for byte: and packing the packed form gives the same file."""
     raw = make_raw()
     recs, maps, ends = _layout2(raw)
     gt = groundtruth_from_dict(copy.deepcopy(raw), "gt.json")
@@ -229,7 +235,8 @@ def test_a_version1_record_keeps_its_map_key_as_written(tmp_path):
     assert not any(type(s.get("map")) is MapText for s in gt.samples)
     p = tmp_path / "v1.npz"
     save_groundtruth_npz(gt, p)
-    assert _npz_records_bytes(p) == json.dumps(_records(raw), separators=(",", ":")).encode("utf-8")
+    assert _npz_records_bytes(p) == _encoded(_records(raw))  # the map kept in the record, as written
+    assert json.loads(_npz_records_bytes(p)) == _records(raw)
     assert _members(p)["maps"].size == 0 and _members(p)["map_ends"].tolist() == [0] * 7
     back = load_groundtruth_npz(p)
     assert back.maps is None and back.samples == gt.samples
@@ -462,3 +469,10 @@ def test_shared_strings_one_object_per_value():
     assert out[0] is out[2] is out[149997] and out[1] is not out[0]
     lst = shared_strings(["x" + str(i % 3) for i in range(9)])
     assert lst[0] is lst[3] and lst.tolist() == ["x0", "x1", "x2"] * 3
+
+
+def test_a_record_orjson_cannot_write_is_written_by_the_standard_library():
+    assert gt_npz._record_bytes({"token": "a", "note": 10**30}) == b'{"token":"a","note":' + b"1" + b"0" * 30 + b"}"
+    assert gt_npz._record_bytes({"token": "a", "x": 1e-06}) == b'{"token":"a","x":1e-6}'  # orjson's form
+    rec, text = gt_npz.record_parts({"token": "a", "map": MapText('{"location":"x"}'), "agents": []}, 4)
+    assert (rec, text) == (b'{"token":"a","map":0}', b'{"location":"x"}')

@@ -32,11 +32,18 @@ def resolve_groundtruth(gt_path: Path | None, dataroot: Path | None, nusc_versio
 
     if gt_path is not None and dataroot is not None:
         raise click.UsageError("give either --gt or --dataroot, not both")
-    gt = groundtruth_from(gt_path, dataroot, nusc_version, split, progress=True)
-    # the ground truth lives as long as the command and holds no reference cycles: frozen, the cyclic
-    # collector never walks its millions of objects again (at 20,000 samples it took half of the scoring)
-    gc.freeze()
-    return gt
+    # the ground truth lives as long as the command and holds no reference cycles: the cyclic collector
+    # is off while it is read and frozen over it afterwards, so that its millions of objects are never
+    # walked (at 20,000 samples the walks took half of the scoring, and a first walk as soon as the
+    # collector came back on a twentieth of a cached run)
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        return groundtruth_from(gt_path, dataroot, nusc_version, split, progress=True)
+    finally:
+        gc.freeze()
+        if was:
+            gc.enable()
 
 
 def gt_inputs(gt_path: Path | None, dataroot: Path | None, nusc_version: str) -> list[tuple[str, Path | None]]:

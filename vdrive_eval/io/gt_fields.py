@@ -113,22 +113,59 @@ def ego_fields_plain(records: list) -> bool:
     return not ((~ok_st & (a != 0)).any() or (~ok_past[:, :, None] & (b != 0)).any())
 
 
-def _points(value: Any, f: str, rec: str, field: str, min_points: int, pending: list | None = None) -> np.ndarray:
-    """The [x, y] points ``value`` as an array; ``pending``: a list to put it in, its finiteness left to
-    the caller (one check for a whole map, not one per line)."""
+class _Lines:
+    """The lines of one map converted at once: a first pass over the map (``collect``) gathers every
+    line as it is, :meth:`convert` turns them all into one [P, 2] array when each is a plain list of at
+    least its minimum of [x, y] pairs of finite numbers, and a second pass (``fill``) takes each line's
+    rows (a view) in the same order. Anything else leaves the map to the line-by-line path."""
+
+    def __init__(self) -> None:
+        self.values: list = []
+        self.mins: list[int] = []
+        self.filled: list[np.ndarray] | None = None
+        self.next = 0
+
+    def take(self, value: Any, min_points: int) -> np.ndarray | None:
+        if self.filled is None:
+            self.values.append(value)
+            self.mins.append(min_points)
+            return None
+        self.next += 1
+        return self.filled[self.next - 1]
+
+    def convert(self) -> bool:
+        values = self.values
+        if not all(type(v) is list and len(v) >= m for v, m in zip(values, self.mins)):
+            return False
+        points = [p for v in values for p in v]
+        if not points:
+            self.filled = [np.empty((0, 2)) for _ in values]
+            return True
+        try:
+            a = np.array(points, dtype=np.float64)
+        except (TypeError, ValueError, OverflowError):
+            return False
+        if a.ndim != 2 or a.shape[1] != 2 or not np.isfinite(a).all():
+            return False
+        ends = np.cumsum([len(v) for v in values]).tolist()
+        self.filled = [a[lo:hi] for lo, hi in zip([0] + ends[:-1], ends)]
+        return True
+
+
+def _points(value: Any, f: str, rec: str, field: str, min_points: int, lines: _Lines | None = None) -> Any:
+    """The [x, y] points ``value`` as an array (with ``lines``: as :class:`_Lines` gives them)."""
+    if lines is not None:
+        return lines.take(value, min_points)
     try:
         a = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError, OverflowError):
         a = None
-    if pending is not None and a is not None:
-        pending.append(a.reshape(-1))
-    if (a is None or a.ndim != 2 or a.shape[1] != 2 or len(a) < min_points
-            or (pending is None and not np.isfinite(a).all())):
+    if a is None or a.ndim != 2 or a.shape[1] != 2 or len(a) < min_points or not np.isfinite(a).all():
         raise input_error(f"expected a list of at least {min_points} [x, y] points", f, rec, field)
     return a
 
 
-def _polygons(polys: Any, f: str, rec: str, field: str, pending: list | None = None) -> tuple:
+def _polygons(polys: Any, f: str, rec: str, field: str, conv: _Lines | None = None) -> tuple:
     """A list of polygons (each a non-empty list of rings of >= 3 points), checked."""
     if not isinstance(polys, list):
         raise input_error("expected a list of polygons (lists of rings)", f, rec, field)
@@ -136,11 +173,11 @@ def _polygons(polys: Any, f: str, rec: str, field: str, pending: list | None = N
     for i, poly in enumerate(polys):
         if not isinstance(poly, list) or not poly:
             raise input_error("expected a polygon: a list of rings, exterior first", f, rec, f"{field}[{i}]")
-        out.append(tuple(_points(r, f, rec, f"{field}[{i}]", 3, pending) for r in poly))
+        out.append(tuple(_points(r, f, rec, f"{field}[{i}]", 3, conv) for r in poly))
     return tuple(out)
 
 
-def _lanes(raw: Any, f: str, rec: str, pending: list | None = None) -> tuple[MapLane, ...]:
+def _lanes(raw: Any, f: str, rec: str, conv: _Lines | None = None) -> tuple[MapLane, ...]:
     """A version-4 map's ``lanes``, checked field by field (``map.lanes[i].centerline[j]`` on error)."""
     if not isinstance(raw, list):
         raise input_error("expected a list of lanes (required since version 4)", f, rec, "map.lanes")
@@ -157,13 +194,13 @@ def _lanes(raw: Any, f: str, rec: str, pending: list | None = None) -> tuple[Map
         seen.add(tok)
         if ln.get("kind") not in LANE_KINDS:
             raise input_error(f"{ln.get('kind')!r} is not one of {LANE_KINDS}", f, rec, f"{name}.kind")
-        polys = _polygons(ln.get("polygons"), f, rec, f"{name}.polygons", pending)
+        polys = _polygons(ln.get("polygons"), f, rec, f"{name}.polygons", conv)
         pieces = ln.get("centerline")
         if not isinstance(pieces, list):
             raise input_error("expected a list of centreline pieces (lists of [x, y] points)", f, rec,
                               f"{name}.centerline")
         out.append(MapLane(tok, ln["kind"], polys,
-                           tuple(_points(p, f, rec, f"{name}.centerline[{j}]", 2, pending)
+                           tuple(_points(p, f, rec, f"{name}.centerline[{j}]", 2, conv)
                                  for j, p in enumerate(pieces))))
     return tuple(out)
 
@@ -172,39 +209,39 @@ def parse_sample_map(raw: Any, f: str, rec: str, version: int = GT_VERSION) -> S
     """Validate one sample's ``map`` object (see :class:`SampleMap`) of a file of ``version``: from
     version 4 on ``lanes`` and ``intersections`` are required and read; before, they are not read.
 
-    The points of all its lines are checked to be finite at once; when anything is wrong, the map is
-    read again line by line, so that the error named is the first in the map's order."""
-    pending: list = []
+    The points of all its lines are converted and checked at once (:class:`_Lines`); when anything is
+    wrong, the map is read again line by line, so that the error named is the first in the map's order."""
+    lines = _Lines()
     try:
-        out = _sample_map(raw, f, rec, version, pending)
-        if not pending or np.isfinite(np.concatenate(pending)).all():
-            return out
+        _sample_map(raw, f, rec, version, lines)
+        if lines.convert():
+            return _sample_map(raw, f, rec, version, lines)
     except InputError:
         pass
     return _sample_map(raw, f, rec, version, None)  # raises the first error
 
 
-def _sample_map(raw: Any, f: str, rec: str, version: int, pending: list | None) -> SampleMap:
+def _sample_map(raw: Any, f: str, rec: str, version: int, conv: _Lines | None) -> SampleMap:
     if not isinstance(raw, dict):
         raise input_error("expected an object", f, rec, "map")
     loc = raw.get("location")
     if not isinstance(loc, str):
         raise input_error("expected the map location name", f, rec, "map.location")
-    drivable = _polygons(raw.get("drivable_area"), f, rec, "map.drivable_area", pending)
-    parts = (_polygons(raw["drivable_area_parts"], f, rec, "map.drivable_area_parts", pending)
+    drivable = _polygons(raw.get("drivable_area"), f, rec, "map.drivable_area", conv)
+    parts = (_polygons(raw["drivable_area_parts"], f, rec, "map.drivable_area_parts", conv)
              if "drivable_area_parts" in raw else None)
     layers = {}
     for name in ("road_boundary", "lane_divider", "road_divider"):
         lines = raw.get(name, [])
         if not isinstance(lines, list):
             raise input_error("expected a list of lines", f, rec, f"map.{name}")
-        layers[name] = tuple(_points(ln, f, rec, f"map.{name}[{i}]", 2, pending) for i, ln in enumerate(lines))
+        layers[name] = tuple(_points(ln, f, rec, f"map.{name}[{i}]", 2, conv) for i, ln in enumerate(lines))
     lanes = intersections = None
     if version >= 4:
-        lanes = _lanes(raw.get("lanes"), f, rec, pending)
+        lanes = _lanes(raw.get("lanes"), f, rec, conv)
         if "intersections" not in raw:
             raise input_error("expected a list of polygons (required since version 4)", f, rec, "map.intersections")
-        intersections = _polygons(raw["intersections"], f, rec, "map.intersections", pending)
+        intersections = _polygons(raw["intersections"], f, rec, "map.intersections", conv)
     offset = raw.get(YAW_OFFSET_KEY, 0.0)
     if type(offset) not in (int, float) or not math.isfinite(offset) or abs(offset) > MAX_YAW_OFFSET_RAD:
         raise input_error(f"expected a finite angle in radians of at most pi in magnitude, "

@@ -63,9 +63,22 @@ def record_parts(s: dict[str, Any], version: int) -> tuple[bytes, bytes]:
     if version >= 2 and m is not None:
         text = m if type(m) is MapText else _compact_json(m)
         rec = {k: MAP_PLACEHOLDER if k == "map" else v for k, v in s.items() if k != "agents"}
-        return json.dumps(rec, separators=(",", ":")).encode("utf-8"), text.encode("utf-8")
+        return _record_bytes(rec), text.encode("utf-8")
     rec = {k: record_map(s) if type(v) is MapText else v for k, v in s.items() if k != "agents"}
-    return json.dumps(rec, separators=(",", ":")).encode("utf-8"), b""
+    return _record_bytes(rec), b""
+
+
+def _record_bytes(rec: dict[str, Any]) -> bytes:
+    """A record's compact JSON: orjson's (UTF-8, each float its shortest exact form), or the standard
+    library's for what orjson does not write (an integer beyond 64 bits) or where it is not installed."""
+    from vdrive_eval.io.json_fast import orjson_dumps  # noqa: PLC0415
+
+    if orjson_dumps is not None:
+        try:
+            return orjson_dumps(rec)
+        except TypeError:
+            pass
+    return json.dumps(rec, separators=(",", ":")).encode("utf-8")
 
 
 class StringCoder:
@@ -78,7 +91,10 @@ class StringCoder:
     def codes(self, arr: Any) -> np.ndarray:
         index = self.index
         values = arr.tolist() if isinstance(arr, np.ndarray) else list(arr)
-        return np.fromiter((index.setdefault(v, len(index)) for v in values), dtype=np.int32, count=len(values))
+        for v in dict.fromkeys(values):  # the distinct values, in order of first appearance
+            if v not in index:
+                index[v] = len(index)
+        return np.fromiter(map(index.__getitem__, values), dtype=np.int32, count=len(values))
 
     def names(self) -> np.ndarray:
         """The distinct values as a fixed-width string array (what ``np.savez`` makes of their list)."""

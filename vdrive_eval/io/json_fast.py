@@ -53,9 +53,9 @@ def suspect_numbers(data: bytes) -> bool:
 
 
 try:  # parses a sample record about 2.5x faster than the standard library (a dependency; optional here)
-    from orjson import loads as _orjson_loads
+    from orjson import dumps as orjson_dumps, loads as _orjson_loads
 except ImportError:  # pragma: no cover - depends on the environment
-    _orjson_loads = None
+    _orjson_loads = orjson_dumps = None
 
 
 @contextmanager

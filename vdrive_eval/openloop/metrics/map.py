@@ -94,6 +94,22 @@ def off_map(footprints: np.ndarray, drivable: np.ndarray, counted: np.ndarray) -
     if len(rows) == 0:
         return out
     corners = box_corners(footprints[rows, steps])  # [K, 4, 2]
-    rects = shapely.polygons(corners)
-    out[rows, steps] = ~shapely.covers(drivable[rows], rects)
+    out[rows, steps] = ~shapely.covers(drivable[rows], rectangles(corners))
     return out
+
+
+def rectangles(corners: np.ndarray) -> np.ndarray:
+    """[K] shapely Polygons of the quadrilaterals ``corners`` [K, 4, 2] (each ring closed here): the
+    geometries ``shapely.polygons(corners)`` gives, built in one ``from_ragged_array`` call (half the time)."""
+    import shapely  # noqa: PLC0415
+
+    k = len(corners)
+    if k == 0:
+        return np.empty(0, dtype=object)
+    corners = np.asarray(corners, dtype=np.float64)
+    closing = ~(corners[:, 0] == corners[:, -1]).all(axis=1)  # a ring already closed is not closed again
+    keep = np.ones((k, 5), dtype=bool)
+    keep[:, 4] = closing
+    coords = np.concatenate([corners, corners[:, :1]], axis=1)[keep]
+    ends = np.concatenate([[0], np.cumsum(4 + closing)])
+    return shapely.from_ragged_array(shapely.GeometryType.POLYGON, coords, (ends, np.arange(k + 1)))
