@@ -114,24 +114,20 @@ def ego_fields_plain(records: list) -> bool:
 
 
 class _Lines:
-    """The lines of one map converted at once: a first pass over the map (``collect``) gathers every
-    line as it is, :meth:`convert` turns them all into one [P, 2] array when each is a plain list of at
-    least its minimum of [x, y] pairs of finite numbers, and a second pass (``fill``) takes each line's
-    rows (a view) in the same order. Anything else leaves the map to the line-by-line path."""
+    """The lines of one map converted at once: the checking pass over the map (:func:`_sample_map`)
+    gathers every line as it is (:meth:`take`), :meth:`convert` turns them all into one [P, 2] array
+    when each is a plain list of at least its minimum of [x, y] pairs of finite numbers, and
+    :func:`_built` gives each line its rows (a view) in the same order. Anything else leaves the map to
+    the line-by-line path."""
 
     def __init__(self) -> None:
         self.values: list = []
         self.mins: list[int] = []
         self.filled: list[np.ndarray] | None = None
-        self.next = 0
 
-    def take(self, value: Any, min_points: int) -> np.ndarray | None:
-        if self.filled is None:
-            self.values.append(value)
-            self.mins.append(min_points)
-            return None
-        self.next += 1
-        return self.filled[self.next - 1]
+    def take(self, value: Any, min_points: int) -> None:
+        self.values.append(value)
+        self.mins.append(min_points)
 
     def convert(self) -> bool:
         values = self.values
@@ -215,10 +211,29 @@ def parse_sample_map(raw: Any, f: str, rec: str, version: int = GT_VERSION) -> S
     try:
         _sample_map(raw, f, rec, version, lines)
         if lines.convert():
-            return _sample_map(raw, f, rec, version, lines)
+            return _built(raw, version, iter(lines.filled or ()).__next__)
     except InputError:
         pass
     return _sample_map(raw, f, rec, version, None)  # raises the first error
+
+
+def _built(raw: dict, version: int, line: Any) -> SampleMap:
+    """The SampleMap of a map :func:`_sample_map` has checked, each line the next of ``line()``: the
+    same walk, in the same order, without the checks."""
+    def polygons(polys: list) -> tuple:
+        return tuple([tuple([line() for _ in poly]) for poly in polys])
+
+    drivable = polygons(raw["drivable_area"])
+    parts = polygons(raw["drivable_area_parts"]) if "drivable_area_parts" in raw else None
+    boundary, lane_div, road_div = (tuple([line() for _ in raw.get(name, [])])
+                                    for name in ("road_boundary", "lane_divider", "road_divider"))
+    lanes = intersections = None
+    if version >= 4:
+        lanes = tuple([MapLane(ln["token"], ln["kind"], polygons(ln["polygons"]),
+                               tuple([line() for _ in ln["centerline"]])) for ln in raw["lanes"]])
+        intersections = polygons(raw["intersections"])
+    return SampleMap(raw["location"], drivable, boundary, lane_div, road_div, parts, lanes, intersections,
+                     float(raw.get(YAW_OFFSET_KEY, 0.0)))
 
 
 def _sample_map(raw: Any, f: str, rec: str, version: int, conv: _Lines | None) -> SampleMap:
