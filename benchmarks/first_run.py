@@ -92,9 +92,12 @@ def main() -> None:
              "(`python benchmarks/first_run.py`, which writes this table).", "",
              "| command | CPU | wall | peak memory |", "| --- | --- | --- | --- |"]
     lines += [f"| {label[k]} | {c:.1f} s | {w:.1f} s | {m:.0f} MiB |" for k, (c, w, m) in med.items()]
-    lines += ["", f"CPU ratios, each the median of the rounds' own: first run / cache off "
-                  f"{ratios['first_over_off']:.2f}x, cached run / floor {ratios['hit_over_floor']:.2f}x, cache off / "
-                  f"floor {ratios['off_over_floor']:.2f}x. The three runs print the same bytes: "
+    spread = lambda a, b: "-".join(f"{f(x[0] / y[0] for x, y in zip(rows[a], rows[b])):.2f}"  # noqa: E731
+                                   for f in (min, max))
+    lines += ["", f"CPU ratios, each the median of the rounds' own (their range over the rounds): first run / "
+                  f"cache off {ratios['first_over_off']:.2f}x ({spread('first', 'off')}), cached run / floor "
+                  f"{ratios['hit_over_floor']:.2f}x ({spread('hit', 'floor')}), cache off / floor "
+                  f"{ratios['off_over_floor']:.2f}x ({spread('off', 'floor')}). The three runs print the same bytes: "
                   f"{'yes' if same else 'NO'}."]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines) + "\n")

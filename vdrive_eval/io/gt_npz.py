@@ -34,8 +34,8 @@ _ARRAYS = ("tokens", "scenes", "commands", "timestamps_us", "lidar_to_ego", "ego
 #: nor re-encodes the maps' numbers to split them from the records; and it stores the agents' category
 #: names and instance tokens, which repeat over the agents, as codes into their distinct values
 #: (``agent_category_names`` + ``agent_category_codes``, the names in order of first appearance):
-#: 4-byte codes, not a 4-byte-a-character fixed-width string per agent (at 20,000 samples, 236 of the
-#: 591 MB of layout 1).
+#: 4-byte codes, not a 4-byte-a-character fixed-width string per agent (at 20,000 samples of version 3,
+#: 236 of layout 1's 591 MB).
 NPZ_LAYOUT = 2
 #: the string arrays stored as codes into their distinct values (layout 2)
 _CODED = ("agent_category", "agent_instance")

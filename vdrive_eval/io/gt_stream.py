@@ -317,10 +317,12 @@ def cache_dir() -> Path | None:
 def _code_tag() -> str:
     """Short hash of the code that reads and writes ground truth (a new version never reads an old copy)."""
     from vdrive_eval._version import __version__  # noqa: PLC0415
-    from vdrive_eval.io import files, groundtruth, gt_fields, gt_json, gt_model, gt_npz, json_fast  # noqa: PLC0415
+    from vdrive_eval.io import (  # noqa: PLC0415
+        files, groundtruth, gt_fields, gt_json, gt_model, gt_npz, gt_npz_records, json_fast,
+    )
 
     h = hashlib.sha256(__version__.encode() + np.__version__.encode())
-    for mod in (files, groundtruth, gt_model, gt_fields, gt_json, gt_npz, json_fast):
+    for mod in (files, groundtruth, gt_model, gt_fields, gt_json, gt_npz, gt_npz_records, json_fast):
         h.update(Path(mod.__file__).read_bytes())
     h.update(Path(__file__).read_bytes())
     return h.hexdigest()[:12]
