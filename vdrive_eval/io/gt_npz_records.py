@@ -59,7 +59,6 @@ def split_maps(records: list, text: np.ndarray, ends: np.ndarray, path: Path, ve
     given back (raised after the record checks), a wrong ``maps`` / ``map_ends`` at once. The texts are
     parsed without the strict reader's number hooks when :func:`suspect_numbers` finds nothing they
     would refuse in them; their finiteness is checked as the maps are read."""
-    from vdrive_eval.io.files import _parse_float, _parse_int, _reject_constant  # noqa: PLC0415
     from vdrive_eval.io.json_fast import suspect_numbers  # noqa: PLC0415
 
     f, n = str(path), len(records)
@@ -104,7 +103,7 @@ def split_maps(records: list, text: np.ndarray, ends: np.ndarray, path: Path, ve
             obj = None  # parsed again the strict way, which names what is wrong as the JSON reader does
         if obj is None:
             try:
-                obj = json.loads(piece, parse_constant=_reject_constant, parse_float=_parse_float, parse_int=_parse_int)
+                obj = _strict_loads(piece)
             except (ValueError, RecursionError) as exc:
                 error = input_error(f"malformed JSON: {exc}", f, rec, "map")
                 continue
@@ -113,6 +112,14 @@ def split_maps(records: list, text: np.ndarray, ends: np.ndarray, path: Path, ve
         except InputError as exc:
             error = exc
     return maps, error
+
+
+def _strict_loads(text: str) -> Any:
+    """``text`` parsed with the strict reader's hooks (NaN, Infinity, overflowing and oversized numbers
+    refused: :func:`vdrive_eval.io.files.read_json`'s rules)."""
+    from vdrive_eval.io.files import _parse_float, _parse_int, _reject_constant  # noqa: PLC0415
+
+    return json.loads(text, parse_constant=_reject_constant, parse_float=_parse_float, parse_int=_parse_int)
 
 
 def _fast_loads(text: str) -> Any:
@@ -222,9 +229,7 @@ def npz_json(arr: np.ndarray, path: Path, key: str) -> Any:
     else:
         text = str(arr)
     try:
-        from vdrive_eval.io.files import _parse_float, _parse_int, _reject_constant  # noqa: PLC0415
-
-        return json.loads(text, parse_constant=_reject_constant, parse_float=_parse_float, parse_int=_parse_int)
+        return _strict_loads(text)
     except RecursionError:
         raise input_error("JSON nested too deeply to read", path, field=key) from None
     except ValueError as exc:

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from vdrive_eval.io.files import file_sha256, remember_sha256, stat_key
+from vdrive_eval.io.files import _reject_constant, file_sha256, remember_sha256, stat_key
 from vdrive_eval.io.json_fast import _OVERLAP, _orjson_loads, collector_paused, suspect_numbers  # noqa: F401  (their home)
 from vdrive_eval.io.groundtruth import shared_strings
 
@@ -45,10 +45,6 @@ _MARGIN = 64
 
 class _Fallback(Exception):
     """Anything the fast path does not handle: read the file the strict way."""
-
-
-def _reject_constant(name: str) -> float:
-    raise ValueError(f"non-finite number {name} is not allowed")
 
 
 class _Reader:
