@@ -2,17 +2,20 @@
 
 ``speed`` (the default): a synthetic nuScenes dataroot of --scenes scenes of 39-41 keyframes (850:
 ~34,000 samples, nuScenes trainval's size; ``vdrive-eval synth`` into a temporary folder unless
---dataroot names one) is turned into a ground truth (``gt build --split all``, JSON) by this
-checkout's code and by the code of --baseline (a commit, extracted with ``git archive`` and run
-with it first on ``PYTHONPATH``), the two alternating, --repeat times each. Every figure is the
-median of whole-process runs from GNU ``/usr/bin/time``; the two outputs' sha256 must be equal.
-The table goes to --out (default benchmarks/results/gt_build_speed.md).
+--dataroot names one) is turned into a ground truth (``gt build --split all``, JSON) by the code of
+--baseline (a commit, extracted with ``git archive`` and run with it first on ``PYTHONPATH``) with each
+--baseline-jobs value and by this checkout's code with each ``--jobs`` value, in turn, alternating, --repeat
+times each. Every figure is the median of whole-process runs from GNU ``/usr/bin/time`` (CPU: user +
+system of all the processes); every output's sha256 must be the baseline's. The table goes to --out
+(default benchmarks/results/gt_build_speed.md).
 
 ``check``: the same comparison of bytes only, on small datasets (two synthetic dataroots over the
 four locations, tests/data/map-reference/dataroot), both frames, JSON (byte for byte) and ``.npz``
-(what it holds: the baseline writes layout 1); exits 1 on any difference.
+(what it holds: the baseline writes layout 1), this checkout's code with ``--jobs 1`` and ``2``;
+exits 1 on any difference.
 
-    python benchmarks/gt_build_speed.py [--scenes 850] [--repeat 1] [--baseline REV] [--candidate REV]
+    python benchmarks/gt_build_speed.py [--scenes 850] [--repeat 1] [--jobs 1 2] [--baseline REV] [--baseline-jobs 1]
+                                        [--candidate REV]
     python benchmarks/gt_build_speed.py check [--baseline REV]
 """
 
@@ -21,6 +24,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import io
+import json
 import os
 import shutil
 import statistics
@@ -124,20 +128,22 @@ def check(args: argparse.Namespace) -> int:
                     if suffix == ".npz" and frame != "ego":
                         continue
                     cmd = ["--dataroot", str(root), "--split", "all", "--frame", frame, *extra, "--out"]
-                    a, b = tmp / f"old{suffix}", tmp / f"new{suffix}"
+                    a = tmp / f"old{suffix}"
                     run(build_cmd(cmd + [str(a)]), env_for(old))
-                    run(build_cmd(cmd + [str(b)]), env_for(REPO))
-                    if suffix == ".npz":
-                        # the baseline wrote layout 1, this code layout 2 (maps apart, strings coded): what
-                        # they hold is compared, read back by this code's reader (which reads both)
-                        same = same_content(a, b)
-                        ha, hb = ("contents equal", "") if same else ("contents differ", "")
-                    else:
-                        ha, hb = sha256(a), sha256(b)
-                        same = ha == hb
-                    bad += not same
-                    label = f"{root.name} {frame} {' '.join(extra)} {suffix}"
-                    print(f"{'same' if same else 'DIFFERENT':9} {label}  {ha[:16]} {hb[:16]}")
+                    for jobs in ("1", "2"):
+                        b = tmp / f"new{jobs}{suffix}"
+                        run(build_cmd(cmd + [str(b), "--jobs", jobs]), env_for(REPO))
+                        if suffix == ".npz":
+                            # the baseline wrote layout 1, this code layout 2 (maps apart, strings coded): what
+                            # they hold is compared, read back by this code's reader (which reads both)
+                            same = same_content(a, b)
+                            ha, hb = ("contents equal", "") if same else ("contents differ", "")
+                        else:
+                            ha, hb = sha256(a), sha256(b)
+                            same = ha == hb
+                        bad += not same
+                        label = f"{root.name} {frame} {' '.join(extra)} {suffix} --jobs {jobs}"
+                        print(f"{'same' if same else 'DIFFERENT':9} {label}  {ha[:16]} {hb[:16]}")
         print(f"{bad} differences against {args.baseline}")
         return 1 if bad else 0
 
@@ -149,29 +155,38 @@ def speed(args: argparse.Namespace) -> int:
         new = extract(args.candidate, tmp / "new") if args.candidate else REPO
         root = args.dataroot or synth(tmp / "data", args.scenes, 0, (39, 41), min(0.3, 150 / args.scenes))
         cmd = ["--dataroot", str(root), "--split", "all", "--out"]
+        n_scenes = len(json.loads((root / "v1.0-trainval" / "scene.json").read_text()))
         loads = [load_avg()]
-        runs: dict[str, list] = {"old": [], "new": []}
-        digests: dict[str, set] = {"old": set(), "new": set()}
+        kinds = [(f"old{j}", old, j) for j in args.baseline_jobs] + [(f"new{j}", new, j) for j in args.jobs]
+        runs: dict[str, list] = {k: [] for k, _, _ in kinds}
+        digests: set[str] = set()
         for _ in range(args.repeat):
-            for name, code in (("old", old), ("new", new)):
+            for name, code, jobs in kinds:
                 out = tmp / f"{name}.json"
-                runs[name].append(run(build_cmd(cmd + [str(out)]), env_for(code)))
-                digests[name].add(sha256(out))
+                # the baseline's own default when timed with one process (an old commit may lack --jobs)
+                extra = [] if name == "old1" else ["--jobs", str(jobs)]
+                runs[name].append(run(build_cmd(cmd + [str(out)] + extra), env_for(code)))
+                digests.add(sha256(out))
                 loads.append(load_avg())
-        lines = (tmp / "new.json").read_text().count("\n") - 1
+        lines = (tmp / f"new{args.jobs[0]}.json").read_text().count("\n") - 1
     med = {k: tuple(statistics.median(r[j] for r in v) for j in range(3)) for k, v in runs.items()}
-    same = digests["old"] == digests["new"] and len(digests["new"]) == 1
-    ratio = med["new"][0] / med["old"][0]
-    rows = [(f"`gt build` at {args.baseline} (before)", med["old"]),
-            (f"`gt build` at {args.candidate} (after)" if args.candidate else "`gt build` (this checkout)", med["new"])]
-    out = [f"{lines:,} samples ({args.scenes} synthetic scenes of 39-41 keyframes over the four locations, `gt build "
+    same = len(digests) == 1
+    after = f"at {args.candidate}" if args.candidate else "(this checkout)"
+    rows = [(f"`gt build{'' if j == 1 else f' --jobs {j}'}` at {args.baseline} (before)", med[f"old{j}"])
+            for j in args.baseline_jobs]
+    rows += [(f"`gt build --jobs {j}` {after}", med[f"new{j}"]) for j in args.jobs]
+    base = med["old1"] if "old1" in med else med[f"old{args.baseline_jobs[0]}"]
+    out = [f"{lines:,} samples ({n_scenes} synthetic scenes of 39-41 keyframes over the four locations, `gt build "
            f"--split all --out gt.json`, JSON); median of {args.repeat} runs each, alternating, on {os.cpu_count()} "
            f"CPU cores shared with other work (1-minute / 5-minute / 15-minute load averages before and after each "
-           f"run: {'; '.join(loads)}). `python benchmarks/gt_build_speed.py`, which writes this table.", "",
-           "| code | CPU | wall | peak memory |", "| --- | --- | --- | --- |"]
+           f"run: {'; '.join(loads)}). CPU is user + system time of all the processes. "
+           f"`python benchmarks/gt_build_speed.py`, which writes this table.", "",
+           "| code | CPU | wall | peak memory (largest process) |", "| --- | --- | --- | --- |"]
     out += [f"| {label} | {c:.1f} s | {w:.1f} s | {m:.0f} MiB |" for label, (c, w, m) in rows]
-    out += ["", f"CPU ratio (after / before): {ratio:.3f}; the same bytes: "
-                f"{'yes' if same else 'NO'} (sha256 {sorted(digests['new'])[0][:16]}...)."]
+    out += ["", "Ratios to the baseline's first row: " + "; ".join(
+        f"{label.split('`')[1]} {label.rsplit('`', 1)[1].strip()}: CPU {c / base[0]:.3f}, wall {w / base[1]:.3f}"
+        for label, (c, w, _) in rows[1:]) + f". The same bytes: {'yes' if same else 'NO'} "
+        f"(sha256 {sorted(digests)[0][:16]}...)."]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(out) + "\n")
     print("\n".join(out))
@@ -187,6 +202,9 @@ def main() -> int:
     ap.add_argument("--dataroot", type=Path, default=None, help="An existing synthetic dataroot to use.")
     ap.add_argument("--scenes", type=int, default=850)
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--jobs", type=int, nargs="+", default=[1, 2], help="The --jobs values to time this code with.")
+    ap.add_argument("--baseline-jobs", type=int, nargs="+", default=[1],
+                    help="The --jobs values to time the baseline with (1: its default, no --jobs option given).")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "gt_build_speed.md")
     args = ap.parse_args()
     if shutil.which("/usr/bin/time") is None:

@@ -13,6 +13,7 @@ from tests.conftest import REPO
 TABLES = ("benchmarks/results/openloop_speed.md", "benchmarks/results/load_20k.md")
 #: docs page -> the benchmark outputs it shows
 INCLUDED = [("speed.md", TABLES[0]), ("speed.md", TABLES[1]), ("speed.md", "benchmarks/results/first_run_20k.md"),
+            ("speed.md", "benchmarks/results/gt_build_speed.md"),
             ("python-api.md", "benchmarks/results/api_overhead.md")]
 
 
@@ -40,3 +41,25 @@ def test_speed_table_comes_from_the_script(tmp_path):
         return [line.split("|")[1].split("(")[0].strip() if line.startswith("|") else "" for line in text.splitlines()]
 
     assert shape(out.read_text()) == shape((REPO / TABLES[0]).read_text())
+
+
+def test_gt_build_table_comes_from_the_script(tmp_path):
+    """A tiny run of benchmarks/gt_build_speed.py (two scenes, the baseline HEAD) writes a table with the
+    committed one's rows: the baseline with one and two processes, this checkout with --jobs 1 and 2."""
+    if not (REPO / ".git").exists():
+        pytest.skip("needs the git history: the baseline is a commit extracted with git archive")
+    data = tmp_path / "d"
+    subprocess.run([sys.executable, "-m", "vdrive_eval", "synth", "--out", str(data), "--scenes", "2", "--seed", "0",
+                    "--scene-length", "39", "41"], check=True, capture_output=True, cwd=REPO, timeout=600)
+    out = tmp_path / "gt_build.md"
+    done = subprocess.run([sys.executable, str(REPO / "benchmarks" / "gt_build_speed.py"), "--dataroot", str(data),
+                           "--baseline", "HEAD", "--baseline-jobs", "1", "2", "--jobs", "1", "2", "--out", str(out)],
+                          capture_output=True, text=True, cwd=REPO, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+
+    def rows(text: str) -> list[str]:
+        return [re.sub(r" at [0-9a-fA-FHEAD]+ ", " at REV ", line.split("|")[1]).strip()
+                for line in text.splitlines() if line.startswith("| ")]
+
+    assert rows(out.read_text()) == rows((REPO / "benchmarks" / "results" / "gt_build_speed.md").read_text())
+    assert "The same bytes: yes" in out.read_text()

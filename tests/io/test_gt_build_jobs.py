@@ -99,3 +99,46 @@ def test_cli_jobs(root, tmp_path):
     r = CliRunner().invoke(main, ["gt", "build", "--dataroot", str(root), "--version", VERSION, "--out",
                                   str(tmp_path / "x.json"), "--jobs", "0"])
     assert r.exit_code == 2 and "--jobs" in r.output and not (tmp_path / "x.json").exists()
+
+
+@pytest.mark.parametrize("out, step", [("gt.json", "sample_line"), ("gt.npz", "convert_chunk")])
+def test_the_lines_and_chunks_are_made_in_the_workers(root, tmp_path, monkeypatch, out, step):
+    """With --jobs the workers also encode each sample's JSON line (or convert each scene for the compact
+    form), so that the writer only writes: the parent process never runs that step."""
+    from vdrive_eval.io import nuscenes_stream
+
+    log = tmp_path / "pids"
+    real = getattr(nuscenes_stream, step)
+
+    def logged(*a, **k):
+        with open(log, "a") as fh:
+            fh.write(f"{os.getpid()}\n")
+        return real(*a, **k)
+
+    monkeypatch.setattr(nuscenes_stream, step, logged)
+    counts = write_groundtruth_file(root, VERSION, tmp_path / out, jobs=2)
+    pids = log.read_text().split()
+    assert len(pids) == (counts.samples if out == "gt.json" else 5)  # a line per sample, a chunk per scene
+    assert str(os.getpid()) not in pids
+
+
+def test_a_sample_the_conversion_refuses_is_named_as_with_one_process(root, tmp_path, monkeypatch):
+    """A record the strict conversion refuses (built fine, converted in a worker) raises the error of the
+    whole conversion, as one process does; nothing is written."""
+    real = nuscenes._scene_groundtruth
+
+    def odd(t, scene, *a, **k):
+        records = real(t, scene, *a, **k)
+        if t.field("scene", scene, "name") == t.rows["scene"][3]["name"]:
+            records[1]["command"] = "sideways"
+        return records
+
+    monkeypatch.setattr(nuscenes, "_scene_groundtruth", odd)
+    said = []
+    for jobs in (1, 2, 3):
+        with pytest.raises(InputError) as err:
+            write_groundtruth_file(root, VERSION, tmp_path / "gt.npz", jobs=jobs)
+        said.append(str(err.value))
+        assert not (tmp_path / "gt.npz").exists()
+    assert "'command'" in said[0] and "sideways" in said[0] and str(tmp_path / "gt.npz") in said[0]
+    assert said == [said[0]] * 3

@@ -102,19 +102,59 @@ RECORD = st.fixed_dictionaries({"token": st.text(max_size=6), "v": st.lists(st.f
                                                                                max_size=4)})
 
 
+def _batches(path: Path, rows: list, indent: int | None, batch: int, read: int) -> list[list]:
+    """The batches iter_records gives for ``rows`` written with ``indent``, read ``read`` bytes at a time."""
+    path.write_text(json.dumps(rows, indent=indent), encoding="utf-8")
+    assert json.loads(path.read_text()) == rows
+    old, gt_stream.READ_BYTES = gt_stream.READ_BYTES, read
+    try:
+        return list(nuscenes_stream.iter_records(path, batch))
+    finally:
+        gt_stream.READ_BYTES = old
+
+
 @settings(max_examples=40, deadline=None)
 @given(rows=st.lists(RECORD, max_size=30), indent=st.sampled_from([None, 0, 2]), batch=st.integers(1, 8),
        read=st.integers(1, 50))
 def test_iter_records_gives_the_records_json_reads(tmp_path_factory, rows, indent, batch, read):
-    path = tmp_path_factory.mktemp("t") / "table.json"
-    path.write_text(json.dumps(rows, indent=indent), encoding="utf-8")
-    old, gt_stream.READ_BYTES = gt_stream.READ_BYTES, read
-    try:
-        got = list(nuscenes_stream.iter_records(path, batch))
-    finally:
-        gt_stream.READ_BYTES = old
-    assert [r for b in got for r in b] == json.loads(path.read_text())
+    got = _batches(tmp_path_factory.mktemp("t") / "table.json", rows, indent, batch, read)
+    assert [r for b in got for r in b] == rows
     assert all(0 < len(b) <= batch for b in got)
+
+
+# strings and nested objects that hold the characters the window is cut at ("}", ",", "]")
+TRICKY = st.text(alphabet='{}[],:"\\ \nab\u00e9', max_size=8)
+NESTED = st.recursive(st.none() | st.booleans() | st.integers(-9, 9) | st.floats(-1e6, 1e6) | TRICKY,
+                      lambda inner: st.lists(inner, max_size=3) | st.dictionaries(TRICKY, inner, max_size=3),
+                      max_leaves=8)
+TRICKY_RECORD = st.fixed_dictionaries({"token": TRICKY, "x": NESTED})
+
+
+@settings(max_examples=60, deadline=None)
+@given(rows=st.lists(TRICKY_RECORD, max_size=25), indent=st.sampled_from([None, 0, 2]), batch=st.integers(1, 8),
+       read=st.integers(1, 400))
+def test_records_cut_out_of_the_window_are_the_records_json_reads(tmp_path_factory, rows, indent, batch, read):
+    """The window is parsed at once up to its last "}" before a "," or "]": a cut inside a string or a
+    nested object is refused (and the records are read one by one), never misread."""
+    got = _batches(tmp_path_factory.mktemp("t") / "table.json", rows, indent, batch, read)
+    assert [r for b in got for r in b] == rows
+    assert [len(b) for b in got[:-1]] == [batch] * (len(got) - 1) and all(0 < len(b) <= batch for b in got)
+
+
+def test_a_table_is_read_a_window_at_a_time(tmp_path, monkeypatch):
+    """Plain records (nuScenes' layout: one object over several lines) are parsed a window at a time:
+    the one-value scanner reads one record per window, not every record."""
+    rows = [{"token": f"t{i}", "translation": [i + 0.5, -1.0, 2.0], "name": "vehicle.car"} for i in range(3000)]
+    path = tmp_path / "t.json"
+    path.write_text(json.dumps(rows, indent=0))
+    monkeypatch.setattr(gt_stream, "READ_BYTES", 16384)
+    calls = []
+    one = gt_stream._Reader.value
+    monkeypatch.setattr(gt_stream._Reader, "value", lambda self: calls.append(1) or one(self))
+    got = [r for b in nuscenes_stream.iter_records(path, 1000) for r in b]
+    assert got == rows
+    windows = path.stat().st_size // 16384 + 1
+    assert 0 < len(calls) <= windows  # at most one per window
 
 
 def test_a_late_fallback_gives_the_remaining_records_once(tmp_path, monkeypatch):

@@ -119,6 +119,41 @@ class _Reader:
                 self.lines = False
         return self.value()
 
+    def objects(self) -> list | None:
+        """The whole objects of a list that start at the current position and end in the window, parsed
+        at once with orjson (nuScenes' tables: a list of records laid out over many lines), or None
+        (the caller reads one value with :meth:`value`, which grows the window).
+
+        The window is cut after the last ``}`` that a ``,`` or ``]`` follows. A cut inside a string or
+        inside a nested object leaves a text that is not a list (an unclosed string or object), so it
+        is refused, never misread; after 8 refusals this reader stops trying. Whatever orjson refuses
+        (NaN, a lone surrogate escape, deep nesting) is read by :meth:`value` as before, and the
+        numbers were screened by :meth:`more`, so the objects are those :meth:`value` gives."""
+        if _orjson_loads is None or self.misses >= 8:
+            return None
+        self.skip_ws()
+        buf, start = self.buf, self.pos
+        hi = len(buf) if self.eof else len(buf) - _MARGIN
+        k = buf.rfind("}", start, hi)
+        for _ in range(4):
+            if k < 0:
+                return None
+            j = _WS.match(buf, k + 1).end()
+            if j < len(buf) and buf[j] in ",]":
+                break
+            k = buf.rfind("}", start, k)
+        else:
+            return None
+        try:
+            items = _orjson_loads("[" + buf[start:k + 1] + "]")
+        except ValueError:  # orjson.JSONDecodeError
+            items = None
+        if type(items) is not list or not items:
+            self.misses += 1
+            return None
+        self.pos = k + 1
+        return items
+
     def value(self) -> Any:
         """The JSON value at the current position (the buffer grows until the value is complete)."""
         self.skip_ws()

@@ -51,7 +51,7 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -599,14 +599,17 @@ def _prepare(dataroot: str | os.PathLike, version: str, split: str, frame: Frame
                   descriptions=descriptions)
 
 
-def _iter_samples(b: _Build, decimals: int | None, progress: bool = False, jobs: int = 1) -> Iterator[dict[str, Any]]:
-    """The ground-truth sample records, scene by scene (only a few scenes' records exist at a time).
+def _iter_samples(b: _Build, decimals: int | None, progress: bool = False, jobs: int = 1,
+                  finish: Callable[[list[dict[str, Any]]], list] | None = None) -> Iterator[Any]:
+    """The ground-truth sample records, scene by scene (only a few scenes' records exist at a time);
+    ``finish``: what each scene's records are turned into where they are built (their JSON lines, their
+    compact-form chunk), given instead of the records.
 
-    ``jobs`` > 1: the scenes are built by that many forked worker processes and handed back in scene
-    order, so the records (and the bytes written from them) are the same for every ``jobs``; the
-    first error in scene order is raised, as with one process. Where ``fork`` is not available the
-    scenes are built here."""
-    scenes = _scenes_built(b, decimals, jobs)
+    ``jobs`` > 1: the scenes are built (and finished) by that many forked worker processes and handed
+    back in scene order, so the records (and the bytes written from them) are the same for every
+    ``jobs``; the first error in scene order is raised, as with one process. Where ``fork`` is not
+    available the scenes are built here."""
+    scenes = _scenes_built(b, decimals, jobs, finish)
     if progress:
         from rich.progress import Progress
 
@@ -624,30 +627,34 @@ def _iter_samples(b: _Build, decimals: int | None, progress: bool = False, jobs:
 _WORKER_BUILD: tuple | None = None
 
 
-def _worker_scene(i: int) -> list[dict[str, Any]]:
-    b, decimals = _WORKER_BUILD  # type: ignore[misc]
-    return _one_scene(b, b.scenes[i], decimals)
+def _worker_scene(i: int) -> list[Any]:
+    b, decimals, finish = _WORKER_BUILD  # type: ignore[misc]
+    return _one_scene(b, b.scenes[i], decimals, finish)
 
 
-def _one_scene(b: _Build, sc: dict[str, Any], decimals: int | None) -> list[dict[str, Any]]:
-    return _scene_groundtruth(b.t, sc, b.lidar_sd, b.t.annotations, b.category_of_instance, b.frame, decimals,
-                              b.maps.get(sc["token"]), b.descriptions)
+def _one_scene(b: _Build, sc: dict[str, Any], decimals: int | None,
+               finish: Callable[[list[dict[str, Any]]], list] | None = None) -> list[Any]:
+    records = _scene_groundtruth(b.t, sc, b.lidar_sd, b.t.annotations, b.category_of_instance, b.frame, decimals,
+                                 b.maps.get(sc["token"]), b.descriptions)
+    return records if finish is None else finish(records)
 
 
-def _scenes_built(b: _Build, decimals: int | None, jobs: int) -> Iterator[list[dict[str, Any]]]:
-    """Each scene's records in scene order, built here or by ``jobs`` forked workers."""
+def _scenes_built(b: _Build, decimals: int | None, jobs: int,
+                  finish: Callable[[list[dict[str, Any]]], list] | None = None) -> Iterator[list[Any]]:
+    """Each scene's records (or ``finish`` of them) in scene order, built here or by ``jobs`` forked
+    workers (``finish`` runs in the worker: it is inherited by the fork, never pickled)."""
     import multiprocessing  # noqa: PLC0415
 
     jobs = min(max(1, int(jobs)), len(b.scenes))
     if jobs <= 1 or "fork" not in multiprocessing.get_all_start_methods():
         for sc in b.scenes:
-            yield _one_scene(b, sc, decimals)
+            yield _one_scene(b, sc, decimals, finish)
         return
     global _WORKER_BUILD
-    _WORKER_BUILD = (b, decimals)
+    _WORKER_BUILD = (b, decimals, finish)
     try:
         with multiprocessing.get_context("fork").Pool(jobs) as pool:
-            # in order, a few scenes ahead of the writer (the records of every scene never all exist)
+            # in scene order; the workers run ahead of the writer only as far as it lags (it only writes bytes)
             yield from pool.imap(_worker_scene, range(len(b.scenes)), chunksize=1)
     finally:
         _WORKER_BUILD = None
@@ -718,11 +725,19 @@ def write_groundtruth_file(dataroot: str | os.PathLike, version: str, out: str |
             pass
         raise exc
     head = _header(b, offset)
-    samples = _iter_samples(b, decimals, progress, jobs)
-    if Path(out).suffix == ".npz":
-        return nuscenes_stream.write_npz(out, head, samples,
-                                         whole=lambda: head | {"samples": list(_iter_samples(b, decimals))})
-    return nuscenes_stream.write_json(out, head, samples)
+    if Path(out).suffix != ".npz":  # each sample's line encoded where it is built
+        lines = _iter_samples(b, decimals, progress, jobs, lambda recs: [nuscenes_stream.sample_line(s) for s in recs])
+        return nuscenes_stream.write_json(out, head, lines)
+
+    def whole() -> dict[str, Any]:
+        return head | {"samples": list(_iter_samples(b, decimals))}
+
+    if jobs <= 1:
+        return nuscenes_stream.write_npz(out, head, _iter_samples(b, decimals, progress), whole=whole)
+    # each scene converted by its worker (one chunk per scene: any cut gives the same file)
+    chunks = _iter_samples(b, decimals, progress, jobs,
+                           lambda recs: [nuscenes_stream.chunk_or_error(head, recs, str(out))])
+    return nuscenes_stream.write_npz_chunks(out, head, chunks, whole)
 
 
 def groundtruth_text(gt: dict[str, Any]) -> str:

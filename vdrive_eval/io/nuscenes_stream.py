@@ -13,7 +13,8 @@ annotation table held as columns, and the ground truth written sample by sample.
   checked as the whole-table reader checks it (a string ``token``, then
   :func:`vdrive_eval.io.nuscenes_schema.check_table`), and when a batch fails a check the whole table
   is read and checked the old way, so that the error names the same record and field.
-- :func:`write_json` writes the ground truth's JSON one sample line at a time: the very bytes of
+- :func:`write_json` writes the ground truth's JSON one sample line at a time (each encoded by
+  :func:`sample_line` where its record was built): the very bytes of
   :func:`vdrive_eval.io.nuscenes.groundtruth_text`. :func:`write_npz` converts every ``CHUNK_SAMPLES``
   samples with the strict :func:`vdrive_eval.io.groundtruth.groundtruth_from_dict`, keeps only their
   arrays and record text, and writes the archive member by member, chunk by chunk (the members, their
@@ -27,7 +28,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator
+from typing import Any, Callable, Iterable, Iterator, NamedTuple
 
 import numpy as np
 
@@ -65,19 +66,23 @@ def iter_records(path: Path, batch: int | None = None) -> Iterator[list]:
             else:
                 out: list = []
                 while True:
-                    out.append(r.value())
+                    many = r.objects()  # the window's whole records at once, else one value
+                    if many is None:
+                        out.append(r.value())
+                    else:
+                        out += many
                     sep = r.peek()
                     r.pos += 1
                     if sep not in (",", "]"):
                         raise _Fallback("list")
-                    if len(out) >= batch or sep == "]":
-                        if sep == "]":
-                            r.skip_ws()
-                            if r.pos < len(r.buf):
-                                raise _Fallback("extra data")
-                        yield out
-                        done += len(out)
-                        out = []
+                    if sep == "]":
+                        r.skip_ws()
+                        if r.pos < len(r.buf):
+                            raise _Fallback("extra data")
+                    while len(out) >= batch or (sep == "]" and out):
+                        yield out[:batch]
+                        done += len(out[:batch])
+                        out = out[batch:]
                     if sep == "]":
                         break
             r.skip_ws()
@@ -286,27 +291,83 @@ class Counts:
         self.agents += len(s.get("agents", ()))
         self.scenes.add(s.get("scene"))
 
+    def add_line(self, line: "SampleLine") -> None:
+        self.samples += 1
+        self.agents += line.agents
+        self.scenes.add(line.scene)
 
-def write_json(path: str | os.PathLike, head: dict[str, Any], samples: Iterable[dict[str, Any]]) -> Counts:
-    """Write the ground truth ``head`` + ``samples`` as :func:`vdrive_eval.io.nuscenes.groundtruth_text`
-    does (strict JSON, one sample per line), one sample at a time, atomically."""
+
+class SampleLine(NamedTuple):
+    """A sample record's line of the JSON ground truth (:func:`sample_line`), with what :class:`Counts` counts."""
+
+    text: bytes
+    agents: int
+    scene: Any
+
+
+def sample_line(s: dict[str, Any]) -> SampleLine:
+    """The line ``groundtruth_text`` writes for the sample record ``s`` (strict JSON, UTF-8), encoded where
+    the record was built (a ``gt build --jobs`` worker), so that the writer only writes bytes."""
+    text = json.dumps(s, separators=(",", ":"), allow_nan=False).encode("utf-8")
+    return SampleLine(text, len(s.get("agents", ())), s.get("scene"))
+
+
+def write_json(path: str | os.PathLike, head: dict[str, Any], lines: Iterable[SampleLine]) -> Counts:
+    """Write the ground truth ``head`` + the sample lines as :func:`vdrive_eval.io.nuscenes.groundtruth_text`
+    does (strict JSON, one sample per line; each line from :func:`sample_line`), one sample at a time,
+    atomically."""
     counts = Counts()
     head_text = json.dumps(head, separators=(",", ":"), allow_nan=False)
-    it = iter(samples)
+    it = iter(lines)
     try:
         with atomic_output(path, WRITE_BUFFER) as fh:
             fh.write((head_text[:-1] + ',"samples":[\n').encode("utf-8"))
-            sep = ""
-            for s in it:
-                fh.write((sep + json.dumps(s, separators=(",", ":"), allow_nan=False)).encode("utf-8"))
-                sep = ",\n"
-                counts.add(s)
+            sep = b""
+            for line in it:
+                fh.write(sep + line.text)
+                sep = b",\n"
+                counts.add_line(line)
             fh.write(b"\n]}\n")
     finally:
         close = getattr(it, "close", None)
         if close is not None:
             close()
     return counts
+
+
+class Chunk(NamedTuple):
+    """Consecutive sample records converted for the compact form (:func:`convert_chunk`): their arrays,
+    their records' JSON without the agents and their maps' text (``record_parts``), their tokens, whether
+    they hold point counts (None: no agent), the ground-truth version, and what :class:`Counts` counts."""
+
+    arrays: dict[str, np.ndarray]
+    records: list[bytes]
+    maps: list[bytes]
+    tokens: list[str]
+    counted: bool | None
+    version: int
+    agents: int
+    scenes: list[Any]
+
+
+def convert_chunk(head: dict[str, Any], samples: list[dict[str, Any]], source: str) -> Chunk:
+    """``samples`` converted with the strict :func:`vdrive_eval.io.groundtruth.groundtruth_from_dict`
+    (which raises InputError for what it refuses), kept as :class:`Chunk` (agent rows numbered from 0)."""
+    from vdrive_eval.io.groundtruth import groundtruth_from_dict  # noqa: PLC0415
+
+    gt = groundtruth_from_dict({**head, "samples": samples}, source)
+    arrays = {k: np.asarray(getattr(gt, k)) for k in _ARRAYS}
+    if gt.has_point_counts:
+        arrays["agent_lidar_pts"] = gt.agent_lidar_pts
+        arrays["agent_radar_pts"] = gt.agent_radar_pts
+    records, maps = [], []
+    # the records without their agents and their maps apart, as save_groundtruth_npz writes them
+    for s in gt.samples:
+        rec, text = record_parts(s, gt.version)
+        records.append(rec)
+        maps.append(text)
+    return Chunk(arrays, records, maps, gt.tokens.tolist(), gt.has_point_counts if len(gt.agent_sample) else None,
+                 gt.version, sum(len(s.get("agents", ())) for s in samples), [s.get("scene") for s in samples])
 
 
 def write_npz(path: str | os.PathLike, head: dict[str, Any], samples: Iterable[dict[str, Any]],
@@ -317,68 +378,100 @@ def write_npz(path: str | os.PathLike, head: dict[str, Any], samples: Iterable[d
     ``whole()`` gives the whole ground-truth dict; it is called only when a chunk is refused (or two
     chunks disagree: a token in both, point counts in one only), to raise the error the conversion of
     the whole ground truth raises."""
+    chunk = chunk or CHUNK_SAMPLES
+    source = str(path)
+
+    def chunks() -> Iterator[Chunk | InputError]:
+        buf: list[dict[str, Any]] = []
+        given = False
+        it = iter(samples)
+        try:
+            for s in it:
+                buf.append(s)
+                if len(buf) >= chunk:
+                    yield chunk_or_error(head, buf, source)
+                    buf, given = [], True
+            if buf or not given:
+                yield chunk_or_error(head, buf, source)  # no samples at all: the conversion names the problem
+        finally:
+            close = getattr(it, "close", None)
+            if close is not None:
+                close()
+
+    return write_npz_chunks(path, head, chunks(), whole)
+
+
+def chunk_or_error(head: dict[str, Any], samples: list[dict[str, Any]], source: str) -> Chunk | InputError:
+    """:func:`convert_chunk`, or the InputError it raises (returned: the writer decides what to raise)."""
+    try:
+        return convert_chunk(head, samples, source)
+    except InputError as exc:
+        return exc
+
+
+def write_npz_chunks(path: str | os.PathLike, head: dict[str, Any], chunks: Iterable[Chunk | InputError],
+                     whole: Callable[[], dict[str, Any]]) -> Counts:
+    """Write the compact form from the converted chunks of consecutive samples, in order (each a
+    :class:`Chunk`, or the InputError its conversion raised: the error of the whole conversion is
+    raised); ``whole`` as :func:`write_npz`'s. Any cut of the samples into chunks gives the same file."""
     from vdrive_eval.io.groundtruth import groundtruth_from_dict  # noqa: PLC0415
 
-    chunk = chunk or CHUNK_SAMPLES
     source = str(path)
     counts = Counts()
     parts: list[dict[str, np.ndarray]] = []
     records: list[bytes] = []
     maps: list[bytes] = []
-    tokens: set[str] = set()
-    counted: bool | None = None
-    version = None
-    buf: list[dict[str, Any]] = []
 
-    def refused(exc: Exception | None) -> InputError:
-        groundtruth_from_dict(whole(), source)  # raises the whole conversion's error
-        return exc if exc is not None else input_error("the chunked conversion disagrees with the whole", source)
+    it = iter(chunks)
 
-    def convert() -> None:
-        nonlocal counted, version
-        try:
-            gt = groundtruth_from_dict({**head, "samples": buf}, source)
-        except InputError as exc:
-            raise refused(exc) from None
-        if tokens.intersection(gt.tokens.tolist()):
-            raise refused(None)
-        tokens.update(gt.tokens.tolist())
-        m = len(gt.agent_sample)
-        if m:  # point counts in every chunk with agents, or in none
-            if counted is None:
-                counted = gt.has_point_counts
-            elif counted != gt.has_point_counts:
-                raise refused(None)
-        version = gt.version
-        n_before = sum(len(p["tokens"]) for p in parts)
-        arrays = {k: np.asarray(getattr(gt, k)) for k in _ARRAYS}
-        arrays["agent_sample"] = arrays["agent_sample"] + n_before
-        if gt.has_point_counts:
-            arrays["agent_lidar_pts"] = gt.agent_lidar_pts
-            arrays["agent_radar_pts"] = gt.agent_radar_pts
-        parts.append(arrays)
-        # the records without their agents and their maps apart, as save_groundtruth_npz writes them
-        for s in gt.samples:
-            rec, text = record_parts(s, gt.version)
-            records.append(rec)
-            maps.append(text)
-        buf.clear()
-
-    it = iter(samples)
-    try:
-        for s in it:
-            counts.add(s)
-            buf.append(s)
-            if len(buf) >= chunk:
-                convert()
-        if buf or not parts:
-            convert()  # no samples at all: the conversion names the problem
-    finally:
+    def stop() -> None:  # the producer's workers end before anything else runs
         close = getattr(it, "close", None)
         if close is not None:
             close()
+
+    def refused(exc: Exception | None) -> InputError:
+        stop()
+        groundtruth_from_dict(whole(), source)  # raises the whole conversion's error
+        return exc if exc is not None else input_error("the chunked conversion disagrees with the whole", source)
+
+    try:
+        counted, version = _take_chunks(it, refused, counts, parts, records, maps)
+    finally:
+        stop()
     _write_archive(path, head, version, parts, records, maps, bool(counted))
     return counts
+
+
+def _take_chunks(it: Iterator[Chunk | InputError], refused: Callable[[Exception | None], InputError], counts: Counts,
+                 parts: list[dict[str, np.ndarray]], records: list[bytes], maps: list[bytes]) -> tuple[Any, Any]:
+    """Gather the chunks into ``parts``, ``records`` and ``maps`` (agent rows renumbered over all of them),
+    checking that they agree; returns (whether they hold point counts, the version)."""
+    tokens: set[str] = set()
+    counted: bool | None = None
+    version = None
+    n_before = 0
+    for c in it:
+        if isinstance(c, InputError):
+            raise refused(c) from None
+        if tokens.intersection(c.tokens):
+            raise refused(None)
+        tokens.update(c.tokens)
+        if c.counted is not None:  # point counts in every chunk with agents, or in none
+            if counted is None:
+                counted = c.counted
+            elif counted != c.counted:
+                raise refused(None)
+        version = c.version
+        arrays = dict(c.arrays)
+        arrays["agent_sample"] = arrays["agent_sample"] + n_before
+        n_before += len(arrays["tokens"])
+        parts.append(arrays)
+        records += c.records
+        maps += c.maps
+        counts.samples += len(c.records)
+        counts.agents += c.agents
+        counts.scenes.update(c.scenes)
+    return counted, version
 
 
 def _write_archive(path: str | os.PathLike, head: dict[str, Any], version: int, parts: list[dict[str, np.ndarray]],
