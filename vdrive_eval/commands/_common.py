@@ -36,14 +36,13 @@ def resolve_groundtruth(gt_path: Path | None, dataroot: Path | None, nusc_versio
     # is off while it is read and frozen over it afterwards, so that its millions of objects are never
     # walked (at 20,000 samples the walks took half of the scoring, and a first walk as soon as the
     # collector came back on a twentieth of a cached run)
-    was = gc.isenabled()
-    gc.disable()
-    try:
-        return groundtruth_from(gt_path, dataroot, nusc_version, split, progress=True)
-    finally:
-        gc.freeze()
-        if was:
-            gc.enable()
+    from vdrive_eval.io.json_fast import collector_paused  # noqa: PLC0415
+
+    with collector_paused():
+        try:
+            return groundtruth_from(gt_path, dataroot, nusc_version, split, progress=True)
+        finally:
+            gc.freeze()  # before the collector is back on
 
 
 def gt_inputs(gt_path: Path | None, dataroot: Path | None, nusc_version: str) -> list[tuple[str, Path | None]]:

@@ -148,7 +148,7 @@ class _Reader:
             items = _orjson_loads("[" + buf[start:k + 1] + "]")
         except ValueError:  # orjson.JSONDecodeError
             items = None
-        if type(items) is not list or not items:
+        if items is None:
             self.misses += 1
             return None
         self.pos = k + 1

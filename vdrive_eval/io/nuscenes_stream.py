@@ -80,9 +80,9 @@ def iter_records(path: Path, batch: int | None = None) -> Iterator[list]:
                         if r.pos < len(r.buf):
                             raise _Fallback("extra data")
                     while len(out) >= batch or (sep == "]" and out):
-                        yield out[:batch]
-                        done += len(out[:batch])
-                        out = out[batch:]
+                        piece, out = out[:batch], out[batch:]
+                        yield piece
+                        done += len(piece)
                     if sep == "]":
                         break
             r.skip_ws()
@@ -286,11 +286,6 @@ class Counts:
     def __init__(self) -> None:
         self.samples, self.agents, self.scenes = 0, 0, set()
 
-    def add(self, s: dict[str, Any]) -> None:
-        self.samples += 1
-        self.agents += len(s.get("agents", ()))
-        self.scenes.add(s.get("scene"))
-
     def add_line(self, line: "SampleLine") -> None:
         self.samples += 1
         self.agents += line.agents
@@ -329,10 +324,15 @@ def write_json(path: str | os.PathLike, head: dict[str, Any], lines: Iterable[Sa
                 counts.add_line(line)
             fh.write(b"\n]}\n")
     finally:
-        close = getattr(it, "close", None)
-        if close is not None:
-            close()
+        _close(it)
     return counts
+
+
+def _close(it: Any) -> None:
+    """End a generator the writer stops reading (its worker pool, if any, with it)."""
+    close = getattr(it, "close", None)
+    if close is not None:
+        close()
 
 
 class Chunk(NamedTuple):
@@ -394,9 +394,7 @@ def write_npz(path: str | os.PathLike, head: dict[str, Any], samples: Iterable[d
             if buf or not given:
                 yield chunk_or_error(head, buf, source)  # no samples at all: the conversion names the problem
         finally:
-            close = getattr(it, "close", None)
-            if close is not None:
-                close()
+            _close(it)
 
     return write_npz_chunks(path, head, chunks(), whole)
 
@@ -422,56 +420,43 @@ def write_npz_chunks(path: str | os.PathLike, head: dict[str, Any], chunks: Iter
     records: list[bytes] = []
     maps: list[bytes] = []
 
-    it = iter(chunks)
-
-    def stop() -> None:  # the producer's workers end before anything else runs
-        close = getattr(it, "close", None)
-        if close is not None:
-            close()
-
-    def refused(exc: Exception | None) -> InputError:
-        stop()
-        groundtruth_from_dict(whole(), source)  # raises the whole conversion's error
-        return exc if exc is not None else input_error("the chunked conversion disagrees with the whole", source)
-
-    try:
-        counted, version = _take_chunks(it, refused, counts, parts, records, maps)
-    finally:
-        stop()
-    _write_archive(path, head, version, parts, records, maps, bool(counted))
-    return counts
-
-
-def _take_chunks(it: Iterator[Chunk | InputError], refused: Callable[[Exception | None], InputError], counts: Counts,
-                 parts: list[dict[str, np.ndarray]], records: list[bytes], maps: list[bytes]) -> tuple[Any, Any]:
-    """Gather the chunks into ``parts``, ``records`` and ``maps`` (agent rows renumbered over all of them),
-    checking that they agree; returns (whether they hold point counts, the version)."""
     tokens: set[str] = set()
     counted: bool | None = None
     version = None
     n_before = 0
-    for c in it:
-        if isinstance(c, InputError):
-            raise refused(c) from None
-        if tokens.intersection(c.tokens):
-            raise refused(None)
-        tokens.update(c.tokens)
-        if c.counted is not None:  # point counts in every chunk with agents, or in none
-            if counted is None:
-                counted = c.counted
-            elif counted != c.counted:
+    it = iter(chunks)
+
+    def refused(exc: Exception | None) -> InputError:
+        _close(it)  # the producer's workers end before the whole conversion runs
+        groundtruth_from_dict(whole(), source)  # raises the whole conversion's error
+        return exc if exc is not None else input_error("the chunked conversion disagrees with the whole", source)
+
+    try:
+        for c in it:
+            if isinstance(c, InputError):
+                raise refused(c) from None
+            if tokens.intersection(c.tokens):
                 raise refused(None)
-        version = c.version
-        arrays = dict(c.arrays)
-        arrays["agent_sample"] = arrays["agent_sample"] + n_before
-        n_before += len(arrays["tokens"])
-        parts.append(arrays)
-        records += c.records
-        maps += c.maps
-        counts.samples += len(c.records)
-        counts.agents += c.agents
-        counts.scenes.update(c.scenes)
-    return counted, version
+            tokens.update(c.tokens)
+            if c.counted is not None:  # point counts in every chunk with agents, or in none
+                if counted is None:
+                    counted = c.counted
+                elif counted != c.counted:
+                    raise refused(None)
+            version = c.version
+            arrays = dict(c.arrays)
+            arrays["agent_sample"] = arrays["agent_sample"] + n_before
+            n_before += len(arrays["tokens"])
+            parts.append(arrays)
+            records += c.records
+            maps += c.maps
+            counts.samples += len(c.records)
+            counts.agents += c.agents
+            counts.scenes.update(c.scenes)
+    finally:
+        _close(it)
+    _write_archive(path, head, version, parts, records, maps, bool(counted))
+    return counts
 
 
 def _write_archive(path: str | os.PathLike, head: dict[str, Any], version: int, parts: list[dict[str, np.ndarray]],
