@@ -315,3 +315,46 @@ def test_a_missing_lidar_keyframe_is_named_before_anything_is_written(root, tmp_
         with pytest.raises(InputError, match=rf"sample {victim!r}: no keyframe LIDAR_TOP sample_data"):
             write_groundtruth_file(root, VERSION, tmp_path / out)
         assert not (tmp_path / out).exists()
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_the_collector_is_off_while_the_scenes_are_built(synth_root, tmp_path, monkeypatch, jobs):
+    """The records hold no reference cycles, so gt build keeps the cyclic collector off while it builds
+    them (with the tables alive, each full pass walked every record), in the forked workers too, and
+    turns it back on afterwards, also after an error."""
+    import gc
+
+    from vdrive_eval.io import nuscenes
+
+    seen = tmp_path / "seen.txt"
+    real = nuscenes._scene_groundtruth
+
+    def spy(*args, **kwargs):
+        with open(seen, "a") as fh:  # appended from whichever process builds the scene
+            fh.write(f"{gc.isenabled()}\n")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(nuscenes, "_scene_groundtruth", spy)
+    assert gc.isenabled()
+    write_groundtruth_file(synth_root, VERSION, tmp_path / "gt.json", jobs=jobs)
+    assert gc.isenabled()
+    assert seen.read_text().split() == ["False"] * 4  # the four scenes
+    seen.unlink()
+    build_groundtruth(synth_root, VERSION)
+    assert gc.isenabled() and seen.read_text().split() == ["False"] * 4
+    with pytest.raises(InputError):
+        write_groundtruth_file(synth_root, VERSION, tmp_path / "x.json", split="mini_train", frame="sideways")
+    assert gc.isenabled()
+
+
+def test_a_value_that_is_not_finite_is_never_written_as_null():
+    """The sample lines are written by orjson, which writes NaN as null; every computed float passes
+    through nuscenes._round, which refuses one as json.dumps(allow_nan=False) did."""
+    from vdrive_eval.io.nuscenes import _round
+
+    assert _round(np.array([[1.23456789, -0.0000001]]), 6) == [[1.234568, 0.0]]
+    for bad in (np.nan, np.inf, -np.inf):
+        with pytest.raises(ValueError, match="not JSON compliant"):
+            _round(np.array([0.5, bad]), 6)
+        with pytest.raises(ValueError, match="not JSON compliant"):
+            _round(np.array([bad]), None)

@@ -44,9 +44,12 @@ def segment_signs(shape: str) -> tuple[int, int, int]:
     return first, middle, last
 
 
+_TWO_PI = 2 * math.pi
+
+
 def principal_value(angle: float) -> float:
     """``angle`` (rad) wrapped into [-pi, pi) as the devkit wraps it."""
-    return (angle - -math.pi) % (2 * math.pi) + -math.pi
+    return (angle - -math.pi) % _TWO_PI + -math.pi
 
 
 def _step(curvature: float, s: float) -> Pose:
@@ -96,16 +99,27 @@ def discretize(path: dict[str, Any], resolution_m: float) -> list[Pose]:
     step = total / (n - 1)
     ends = [lengths[0], lengths[0] + lengths[1], total + step]
     curv = _curvatures(path)
-    base = _start(path)
     seg, seg_start = 0, 0.0
+    # _apply(base, _step(k, s - seg_start)) written out, with the cos and sin of the base's yaw taken
+    # once per segment (the devkit takes them at every step: the same floats)
+    bx, by, byaw = _start(path)
+    cb, sb, k = math.cos(byaw), math.sin(byaw), curv[0]
     out = []
     for i in range(n):
         s = i * step
         if s > ends[seg]:  # into the next segment: restart it from the pose here
-            base = pose_at_length(path, s)
+            bx, by, byaw = pose_at_length(path, s)
             seg_start = s
             seg += 1
-        out.append(_apply(base, _step(curv[seg], s - seg_start)))
+            cb, sb, k = math.cos(byaw), math.sin(byaw), curv[seg]
+        ds = s - seg_start
+        theta = k * ds
+        if abs(k) < 1e-6:
+            dx, dy = 1.0 * ds, 0.0 * ds
+        else:
+            c, sn = math.cos(theta), math.sin(theta)
+            dx, dy = (0.0 * (c - 1.0) + 1.0 * sn) / k, (1.0 * (1.0 - c) + 0.0 * sn) / k
+        out.append((cb * dx - sb * dy + bx, sb * dx + cb * dy + by, (byaw + theta - -math.pi) % _TWO_PI + -math.pi))
     return out
 
 

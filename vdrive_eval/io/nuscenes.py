@@ -61,6 +61,7 @@ from vdrive_eval.geometry.quaternion import quaternion_to_matrix
 from vdrive_eval.geometry.vehicle import EGO_LENGTH_M, EGO_WIDTH_M, LIDAR_FOOTPRINT_OFFSET_M
 from vdrive_eval.io.nuscenes_schema import check_table
 from vdrive_eval.io.files import read_json, write_text_atomic
+from vdrive_eval.io.json_fast import collector_paused
 from vdrive_eval.io.nuscenes_stream import Annotations
 from vdrive_eval.io.splits import scene_filter
 from vdrive_eval.types import Frame
@@ -137,7 +138,11 @@ class _Tables:
 
 
 def _round(a: np.ndarray, decimals: int | None) -> list:
+    """``a`` rounded to ``decimals`` as lists of floats, each finite (json.dumps' error otherwise: the
+    sample lines are written by orjson, which would write ``null``, see ``json_fast.dumps_compact``)."""
     a = np.asarray(a, dtype=np.float64)
+    if not np.isfinite(a).all():  # cannot happen from the checked tables (finite, within +-1e7 m)
+        raise ValueError("Out of range float values are not JSON compliant")
     return (a if decimals is None else np.round(a, decimals) + 0.0).tolist()  # + 0.0: no -0.0
 
 
@@ -700,10 +705,11 @@ def build_groundtruth(dataroot: str | os.PathLike, version: str, split: str = "a
     split or frame, or a split that selects no scene of the tables. :func:`write_groundtruth_file`
     writes the same ground truth to a file without holding it whole.
     """
-    b = _prepare(dataroot, version, split, frame, scene_descriptions)
-    samples = list(_iter_samples(b, decimals, progress))
-    offset = _footprint_offset(b.frame, [s["lidar_to_ego"]["x"] for s in samples])
-    return _header(b, offset) | {"samples": samples}
+    with collector_paused():  # see write_groundtruth_file
+        b = _prepare(dataroot, version, split, frame, scene_descriptions)
+        samples = list(_iter_samples(b, decimals, progress))
+        offset = _footprint_offset(b.frame, [s["lidar_to_ego"]["x"] for s in samples])
+        return _header(b, offset) | {"samples": samples}
 
 
 def write_groundtruth_file(dataroot: str | os.PathLike, version: str, out: str | os.PathLike, split: str = "all",
@@ -717,27 +723,31 @@ def write_groundtruth_file(dataroot: str | os.PathLike, version: str, out: str |
     (:class:`vdrive_eval.io.nuscenes_stream.Counts`)."""
     from vdrive_eval.io import nuscenes_stream  # noqa: PLC0415
 
-    b = _prepare(dataroot, version, split, frame, scene_descriptions)
-    try:
-        offset = _footprint_offset(b.frame, _lidar_x(b)) if b.frame == Frame.EGO else LIDAR_FOOTPRINT_OFFSET_M
-    except InputError as exc:
-        for _ in _iter_samples(b, decimals):  # the first error in scene order, the one build_groundtruth raises
-            pass
-        raise exc
-    head = _header(b, offset)
-    if Path(out).suffix != ".npz":  # each sample's line encoded where it is built
-        lines = _iter_samples(b, decimals, progress, jobs, lambda recs: [nuscenes_stream.sample_line(s) for s in recs])
-        return nuscenes_stream.write_json(out, head, lines)
+    # The cyclic garbage collector stays off (in the workers too, which inherit it): the records hold no
+    # cycles, and with the tables' millions of objects alive each of its full passes (one every few scenes)
+    # walked them all, a fifth of the CPU time at trainval size.
+    with collector_paused():
+        b = _prepare(dataroot, version, split, frame, scene_descriptions)
+        try:
+            offset = _footprint_offset(b.frame, _lidar_x(b)) if b.frame == Frame.EGO else LIDAR_FOOTPRINT_OFFSET_M
+        except InputError as exc:
+            for _ in _iter_samples(b, decimals):  # the first error in scene order, the one build_groundtruth raises
+                pass
+            raise exc
+        head = _header(b, offset)
+        if Path(out).suffix != ".npz":  # each sample's line encoded where it is built
+            lines = _iter_samples(b, decimals, progress, jobs, lambda recs: [nuscenes_stream.sample_line(s) for s in recs])
+            return nuscenes_stream.write_json(out, head, lines)
 
-    def whole() -> dict[str, Any]:
-        return head | {"samples": list(_iter_samples(b, decimals))}
+        def whole() -> dict[str, Any]:
+            return head | {"samples": list(_iter_samples(b, decimals))}
 
-    if jobs <= 1:
-        return nuscenes_stream.write_npz(out, head, _iter_samples(b, decimals, progress), whole=whole)
-    # each scene converted by its worker (one chunk per scene: any cut gives the same file)
-    chunks = _iter_samples(b, decimals, progress, jobs,
-                           lambda recs: [nuscenes_stream.chunk_or_error(head, recs, str(out))])
-    return nuscenes_stream.write_npz_chunks(out, head, chunks, whole)
+        if jobs <= 1:
+            return nuscenes_stream.write_npz(out, head, _iter_samples(b, decimals, progress), whole=whole)
+        # each scene converted by its worker (one chunk per scene: any cut gives the same file)
+        chunks = _iter_samples(b, decimals, progress, jobs,
+                               lambda recs: [nuscenes_stream.chunk_or_error(head, recs, str(out))])
+        return nuscenes_stream.write_npz_chunks(out, head, chunks, whole)
 
 
 def groundtruth_text(gt: dict[str, Any]) -> str:

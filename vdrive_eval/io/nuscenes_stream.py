@@ -35,6 +35,7 @@ import numpy as np
 from vdrive_eval.errors import InputError, input_error
 from vdrive_eval.io.files import atomic_output
 from vdrive_eval.io.gt_npz import _ARRAYS, record_parts
+from vdrive_eval.io.json_fast import dumps_compact
 
 #: records per batch of a streamed table.
 BATCH_RECORDS = 8192
@@ -303,8 +304,8 @@ class SampleLine(NamedTuple):
 def sample_line(s: dict[str, Any]) -> SampleLine:
     """The line ``groundtruth_text`` writes for the sample record ``s`` (strict JSON, UTF-8), encoded where
     the record was built (a ``gt build --jobs`` worker), so that the writer only writes bytes."""
-    text = json.dumps(s, separators=(",", ":"), allow_nan=False).encode("utf-8")
-    return SampleLine(text, len(s.get("agents", ())), s.get("scene"))
+    # json.dumps' bytes (the records' floats are finite: nuscenes._round checks each one it writes)
+    return SampleLine(dumps_compact(s), len(s.get("agents", ())), s.get("scene"))
 
 
 def write_json(path: str | os.PathLike, head: dict[str, Any], lines: Iterable[SampleLine]) -> Counts:
