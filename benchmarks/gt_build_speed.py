@@ -9,6 +9,12 @@ times each. Every figure is the median of whole-process runs from GNU ``/usr/bin
 system of all the processes); every output's sha256 must be the baseline's. The table goes to --out
 (default benchmarks/results/gt_build_speed.md).
 
+``paired``: the baseline and this code (``gt build``, one process each) run at the same time, each pinned
+to its own CPU core, the cores swapped at each of --repeat pairs (default 2): on a shared machine whose
+speed drifts by a factor of two over minutes, and whose two cores need not be equally fast, each pair's
+CPU ratio is measured under the same conditions. The table goes to --out (default
+benchmarks/results/gt_build_paired.md).
+
 ``check``: the same comparison of bytes only, on small datasets (two synthetic dataroots over the
 four locations, tests/data/map-reference/dataroot), both frames, JSON (byte for byte) and ``.npz``
 (what it holds: the baseline writes layout 1), this checkout's code with ``--jobs 1`` and ``2``;
@@ -16,6 +22,7 @@ exits 1 on any difference.
 
     python benchmarks/gt_build_speed.py [--scenes 850] [--repeat 1] [--jobs 1 2] [--baseline REV] [--baseline-jobs 1]
                                         [--candidate REV]
+    python benchmarks/gt_build_speed.py paired [--scenes 850] [--repeat 2] [--baseline REV] [--candidate REV]
     python benchmarks/gt_build_speed.py check [--baseline REV]
 """
 
@@ -67,13 +74,27 @@ def env_for(code: Path) -> dict[str, str]:
 
 def run(cmd: list[str], env: dict[str, str]) -> tuple[float, float, float]:
     """(CPU s, wall s, peak MiB) of one run of ``cmd``."""
-    with tempfile.NamedTemporaryFile("r", suffix=".time") as fh:
-        proc = subprocess.run(["/usr/bin/time", "-f", "%e %U %S %M", "-o", fh.name, *cmd],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
-        if proc.returncode != 0:
-            raise SystemExit(f"{' '.join(cmd)} exited with {proc.returncode}: {proc.stderr[-800:]}")
-        wall, user, sys_, kib = fh.read().split()[-4:]
-    return float(user) + float(sys_), float(wall), int(kib) / 1024.0
+    return run_together([(cmd, env, None)])[0]
+
+
+def run_together(jobs: list[tuple[list[str], dict[str, str], int | None]]) -> list[tuple[float, float, float]]:
+    """(CPU s, wall s, peak MiB) of each ``(cmd, env, core)``, all started at once (each pinned to ``core``
+    unless it is None)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        procs = []
+        for i, (cmd, env, core) in enumerate(jobs):
+            pin = None if core is None else (lambda c=core: os.sched_setaffinity(0, {c}))
+            procs.append(subprocess.Popen(["/usr/bin/time", "-f", "%e %U %S %M", "-o", f"{tmp}/{i}.time", *cmd],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env,
+                                          preexec_fn=pin))
+        out = []
+        for i, ((cmd, _, _), proc) in enumerate(zip(jobs, procs)):
+            err = proc.communicate()[1]
+            if proc.returncode != 0:
+                raise SystemExit(f"{' '.join(cmd)} exited with {proc.returncode}: {err[-800:]}")
+            wall, user, sys_, kib = Path(f"{tmp}/{i}.time").read_text().split()[-4:]
+            out.append((float(user) + float(sys_), float(wall), int(kib) / 1024.0))
+    return out
 
 
 def synth(out: Path, scenes: int, seed: int, lengths: tuple[int, int], val_fraction: float) -> Path:
@@ -193,23 +214,70 @@ def speed(args: argparse.Namespace) -> int:
     return 0 if same else 1
 
 
+def paired(args: argparse.Namespace) -> int:
+    if len(os.sched_getaffinity(0)) < 2:
+        raise SystemExit("paired needs two CPU cores")
+    core_a, core_b = sorted(os.sched_getaffinity(0))[:2]
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        old = extract(args.baseline, tmp / "old")
+        new = extract(args.candidate, tmp / "new") if args.candidate else REPO
+        root = args.dataroot or synth(tmp / "data", args.scenes, 0, (39, 41), min(0.3, 150 / args.scenes))
+        cmd = ["--dataroot", str(root), "--split", "all", "--out"]
+        n_scenes = len(json.loads((root / "v1.0-trainval" / "scene.json").read_text()))
+        pairs, digests, loads = [], set(), [load_avg()]
+        for i in range(args.repeat):
+            cores = (core_a, core_b) if i % 2 == 0 else (core_b, core_a)
+            a, b = tmp / "old.json", tmp / "new.json"
+            pairs.append((cores, *run_together([(build_cmd(cmd + [str(a)]), env_for(old), cores[0]),
+                                                (build_cmd(cmd + [str(b)]), env_for(new), cores[1])])))
+            digests |= {sha256(a), sha256(b)}
+            loads.append(load_avg())
+        lines = (tmp / "new.json").read_text().count("\n") - 1
+    same = len(digests) == 1
+    after = f"at {args.candidate}" if args.candidate else "(this checkout)"
+    out = [f"{lines:,} samples ({n_scenes} synthetic scenes of 39-41 keyframes, `gt build --split all --out gt.json`, "
+           f"JSON, one process): the baseline and this code run at the same time, each pinned to its own core of "
+           f"{os.cpu_count()}, the cores swapped from one pair to the next (load averages before and after each pair: "
+           f"{'; '.join(loads)}). CPU is user + system time. `python benchmarks/gt_build_speed.py paired`, which "
+           f"writes this table.", "",
+           "| pair | cores (before, after) | CPU before | CPU after | CPU after / before | wall before | wall after |",
+           "| --- | --- | --- | --- | --- | --- | --- |"]
+    ratios = []
+    for i, (cores, (ca, wa, _), (cb, wb, _)) in enumerate(pairs, 1):
+        ratios.append(cb / ca)
+        out.append(f"| {i} | {cores[0]}, {cores[1]} | {ca:.1f} s | {cb:.1f} s | {cb / ca:.3f} | {wa:.1f} s | {wb:.1f} s |")
+    out += ["", f"Before: `gt build` at {args.baseline}; after: `gt build --jobs 1` {after}. Median CPU ratio over the "
+            f"{len(pairs)} pairs: {statistics.median(ratios):.3f}. The same bytes: {'yes' if same else 'NO'} "
+            f"(sha256 {sorted(digests)[0][:16]}...)."]
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text("\n".join(out) + "\n")
+    print("\n".join(out))
+    return 0 if same else 1
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("mode", nargs="?", choices=("speed", "check"), default="speed")
+    ap.add_argument("mode", nargs="?", choices=("speed", "paired", "check"), default="speed")
     ap.add_argument("--baseline", default=DEFAULT_BASELINE, help="The commit whose code gives the reference bytes.")
     ap.add_argument("--candidate", default=None,
                     help="A commit whose code to time instead of this checkout's (extracted as --baseline is).")
     ap.add_argument("--dataroot", type=Path, default=None, help="An existing synthetic dataroot to use.")
     ap.add_argument("--scenes", type=int, default=850)
-    ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--repeat", type=int, default=None, help="Runs of each (speed: 1) or pairs (paired: 2).")
     ap.add_argument("--jobs", type=int, nargs="+", default=[1, 2], help="The --jobs values to time this code with.")
     ap.add_argument("--baseline-jobs", type=int, nargs="+", default=[1],
                     help="The --jobs values to time the baseline with (1: its default, no --jobs option given).")
-    ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "gt_build_speed.md")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="The table (default benchmarks/results/gt_build_speed.md, for paired gt_build_paired.md).")
     args = ap.parse_args()
     if shutil.which("/usr/bin/time") is None:
         raise SystemExit("needs GNU /usr/bin/time")
-    return check(args) if args.mode == "check" else speed(args)
+    if args.repeat is None:
+        args.repeat = 2 if args.mode == "paired" else 1
+    if args.out is None:
+        args.out = REPO / "benchmarks" / "results" / ("gt_build_paired.md" if args.mode == "paired" else "gt_build_speed.md")
+    return {"check": check, "paired": paired, "speed": speed}[args.mode](args)
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ from tests.conftest import REPO
 TABLES = ("benchmarks/results/openloop_speed.md", "benchmarks/results/load_20k.md")
 #: docs page -> the benchmark outputs it shows
 INCLUDED = [("speed.md", TABLES[0]), ("speed.md", TABLES[1]), ("speed.md", "benchmarks/results/first_run_20k.md"),
-            ("speed.md", "benchmarks/results/gt_build_speed.md"),
+            ("speed.md", "benchmarks/results/gt_build_speed.md"), ("speed.md", "benchmarks/results/gt_build_profile.md"),
             ("python-api.md", "benchmarks/results/api_overhead.md")]
 
 
@@ -58,8 +58,32 @@ def test_gt_build_table_comes_from_the_script(tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
 
     def rows(text: str) -> list[str]:
-        return [re.sub(r" at [0-9a-fA-FHEAD]+ ", " at REV ", line.split("|")[1]).strip()
+        # the code timed: a commit (--candidate) or this checkout, either way the same row
+        return [re.sub(r" (at [0-9a-fA-FHEAD]+|\(this checkout\))( |$)", r" at REV\2", line.split("|")[1]).strip()
                 for line in text.splitlines() if line.startswith("| ")]
 
     assert rows(out.read_text()) == rows((REPO / "benchmarks" / "results" / "gt_build_speed.md").read_text())
     assert "The same bytes: yes" in out.read_text()
+
+
+def test_gt_build_profile_comes_from_the_script(tmp_path):
+    """A tiny run of benchmarks/gt_build_profile.py writes the committed table's rows, and its parts add up to
+    the whole build (each row rounded to 0.01 ms per sample, the shares to 1 %)."""
+    data = tmp_path / "d"
+    subprocess.run([sys.executable, "-m", "vdrive_eval", "synth", "--out", str(data), "--scenes", "2", "--seed", "0",
+                    "--scene-length", "39", "41"], check=True, capture_output=True, cwd=REPO, timeout=600)
+    out = tmp_path / "profile.md"
+    subprocess.run([sys.executable, str(REPO / "benchmarks" / "gt_build_profile.py"), "--dataroot", str(data),
+                    "--out", str(out)], check=True, capture_output=True, cwd=REPO, timeout=600)
+
+    def rows(text: str) -> list[list[str]]:
+        return [[c.strip() for c in line.split("|")[1:-1]] for line in text.splitlines() if line.startswith("| ")][2:]
+
+    committed = (REPO / "benchmarks" / "results" / "gt_build_profile.md").read_text()
+    assert [r[0] for r in rows(out.read_text())] == [r[0] for r in rows(committed)]
+    for text in (out.read_text(), committed):
+        *parts, whole = rows(text)
+        per_sample = [float(r[2].removesuffix(" ms")) for r in parts]
+        assert sum(per_sample) == pytest.approx(float(whole[2].removesuffix(" ms")), abs=0.01 * len(parts))
+        assert sum(int(r[3].removesuffix(" %")) for r in parts) == pytest.approx(100, abs=len(parts))
+        assert whole[3] == "100 %"
