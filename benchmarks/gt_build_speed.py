@@ -64,12 +64,26 @@ def extract(rev: str, dest: Path) -> Path:
 
 
 def build_cmd(args: list[str]) -> list[str]:
-    return [sys.executable, "-c", "import sys; from vdrive_eval.cli import main; sys.exit(main())", "gt", "build",
-            *args]
+    # -P: the working folder does not go first on sys.path (run from the repository root it would put this
+    # checkout's vdrive_eval before the baseline's on PYTHONPATH, and every run would time this code)
+    return [sys.executable, "-P", "-c", "import sys; from vdrive_eval.cli import main; sys.exit(main())", "gt",
+            "build", *args]
 
 
 def env_for(code: Path) -> dict[str, str]:
-    return dict(os.environ, PYTHONPATH=str(code))
+    """The environment that runs ``code``'s vdrive_eval (checked: :func:`imported_from`)."""
+    env = dict(os.environ, PYTHONPATH=str(code))
+    found = imported_from(env)
+    if found != (code / "vdrive_eval").resolve():
+        raise SystemExit(f"PYTHONPATH={code} imports vdrive_eval from {found}, not from {code}")
+    return env
+
+
+def imported_from(env: dict[str, str]) -> Path:
+    """The vdrive_eval package folder a :func:`build_cmd` run with ``env`` imports."""
+    done = subprocess.run([*build_cmd([])[:2], "-c", "import vdrive_eval; print(vdrive_eval.__file__)"],
+                          check=True, capture_output=True, text=True, env=env)
+    return Path(done.stdout.strip()).resolve().parent
 
 
 def run(cmd: list[str], env: dict[str, str]) -> tuple[float, float, float]:
@@ -98,7 +112,7 @@ def run_together(jobs: list[tuple[list[str], dict[str, str], int | None]]) -> li
 
 
 def synth(out: Path, scenes: int, seed: int, lengths: tuple[int, int], val_fraction: float) -> Path:
-    subprocess.run(build_cmd([])[:3] + ["synth", "--out", str(out), "--scenes", str(scenes), "--seed", str(seed),
+    subprocess.run(build_cmd([])[:4] + ["synth", "--out", str(out), "--scenes", str(scenes), "--seed", str(seed),
                                         "--val-fraction", str(val_fraction), "--scene-length", str(lengths[0]),
                                         str(lengths[1])],
                    check=True, stdout=subprocess.DEVNULL, env=env_for(REPO))

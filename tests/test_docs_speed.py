@@ -6,6 +6,7 @@ import re
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from tests.conftest import REPO
@@ -13,7 +14,8 @@ from tests.conftest import REPO
 TABLES = ("benchmarks/results/openloop_speed.md", "benchmarks/results/load_20k.md")
 #: docs page -> the benchmark outputs it shows
 INCLUDED = [("speed.md", TABLES[0]), ("speed.md", TABLES[1]), ("speed.md", "benchmarks/results/first_run_20k.md"),
-            ("speed.md", "benchmarks/results/gt_build_speed.md"), ("speed.md", "benchmarks/results/gt_build_profile.md"),
+            ("speed.md", "benchmarks/results/gt_build_speed.md"), ("speed.md", "benchmarks/results/gt_build_paired.md"),
+            ("speed.md", "benchmarks/results/gt_build_profile.md"),
             ("python-api.md", "benchmarks/results/api_overhead.md")]
 
 
@@ -87,3 +89,40 @@ def test_gt_build_profile_comes_from_the_script(tmp_path):
         assert sum(per_sample) == pytest.approx(float(whole[2].removesuffix(" ms")), abs=0.01 * len(parts))
         assert sum(int(r[3].removesuffix(" %")) for r in parts) == pytest.approx(100, abs=len(parts))
         assert whole[3] == "100 %"
+
+
+def test_gt_build_pairs_come_from_the_script(tmp_path):
+    """A tiny run of benchmarks/gt_build_speed.py paired (two scenes, the baseline HEAD) writes the committed
+    table's columns, one row per pair with the cores swapped; in both, each ratio is its row's CPU after over
+    before and the median stated is theirs."""
+    if not (REPO / ".git").exists():
+        pytest.skip("needs the git history: the baseline is a commit extracted with git archive")
+    data = tmp_path / "d"
+    subprocess.run([sys.executable, "-m", "vdrive_eval", "synth", "--out", str(data), "--scenes", "2", "--seed", "0",
+                    "--scene-length", "39", "41"], check=True, capture_output=True, cwd=REPO, timeout=600)
+    out = tmp_path / "pairs.md"
+    done = subprocess.run([sys.executable, str(REPO / "benchmarks" / "gt_build_speed.py"), "paired", "--dataroot",
+                           str(data), "--baseline", "HEAD", "--out", str(out)],
+                          capture_output=True, text=True, cwd=REPO, timeout=600)
+    if done.returncode != 0 and "needs two CPU cores" in done.stderr:
+        pytest.skip("paired needs two CPU cores")
+    assert done.returncode == 0, done.stderr[-2000:]
+
+    def table(text: str) -> list[list[str]]:
+        return [[c.strip() for c in line.split("|")[1:-1]] for line in text.splitlines() if line.startswith("| ")]
+
+    committed = (REPO / "benchmarks" / "results" / "gt_build_paired.md").read_text()
+    assert table(out.read_text())[0] == table(committed)[0]
+    for text in (out.read_text(), committed):
+        rows = table(text)[2:]
+        assert [r[0] for r in rows] == [str(i) for i in range(1, len(rows) + 1)] and len(rows) >= 2
+        assert rows[0][1] == ", ".join(reversed(rows[1][1].split(", ")))  # the cores swapped
+        ratios = []
+        for r in rows:
+            before, after = float(r[2].removesuffix(" s")), float(r[3].removesuffix(" s"))
+            ratios.append(float(r[4]))
+            slack = (0.05 / before + 0.05 / after) * after / before + 0.0005  # the seconds shown to 0.1 s
+            assert ratios[-1] == pytest.approx(after / before, abs=slack)
+        stated = float(re.search(r"Median CPU ratio over the \d+ pairs: ([0-9.]+)", text).group(1))
+        assert stated == pytest.approx(float(np.median(ratios)), abs=0.0015)
+        assert "The same bytes: yes" in text
