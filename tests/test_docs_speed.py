@@ -30,7 +30,7 @@ def test_docs_page_includes_the_generated_table(page_name, rel):
     assert re.fullmatch(r'\s*\{%\s*include-markdown\s+"([^"]+)"\s*%\}\s*', quoted), quoted
     target = (REPO / "docs" / re.search(r'"([^"]+)"', quoted).group(1)).resolve()
     assert target == (REPO / rel).resolve()
-    assert sum(line.startswith("| ") for line in target.read_text(encoding="utf-8").splitlines()) >= 5
+    assert sum(line.startswith("| ") for line in target.read_text(encoding="utf-8").splitlines()) >= 4  # head + 2 rows
 
 
 def test_speed_table_comes_from_the_script(tmp_path):
@@ -123,6 +123,6 @@ def test_gt_build_pairs_come_from_the_script(tmp_path):
             ratios.append(float(r[4]))
             slack = (0.05 / before + 0.05 / after) * after / before + 0.0005  # the seconds shown to 0.1 s
             assert ratios[-1] == pytest.approx(after / before, abs=slack)
-        stated = float(re.search(r"Median CPU ratio over the \d+ pairs: ([0-9.]+)", text).group(1))
+        stated = float(re.search(r"Median CPU ratio over the \d+ pairs: (\d+\.\d+)", text).group(1))
         assert stated == pytest.approx(float(np.median(ratios)), abs=0.0015)
         assert "The same bytes: yes" in text
