@@ -152,7 +152,7 @@ def same_content(a: Path, b: Path) -> bool:
 def check(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        old = extract(args.baseline, tmp / "old")
+        old, new = env_for(extract(args.baseline, tmp / "old")), env_for(REPO)
         roots = [synth(tmp / "s1", 10, 0, (25, 41), 0.25), synth(tmp / "s2", 16, 3, (20, 41), 0.5),
                  REPO / "tests" / "data" / "map-reference" / "dataroot"]
         bad = 0
@@ -164,10 +164,10 @@ def check(args: argparse.Namespace) -> int:
                         continue
                     cmd = ["--dataroot", str(root), "--split", "all", "--frame", frame, *extra, "--out"]
                     a = tmp / f"old{suffix}"
-                    run(build_cmd(cmd + [str(a)]), env_for(old))
+                    run(build_cmd(cmd + [str(a)]), old)
                     for jobs in ("1", "2"):
                         b = tmp / f"new{jobs}{suffix}"
-                        run(build_cmd(cmd + [str(b), "--jobs", jobs]), env_for(REPO))
+                        run(build_cmd(cmd + [str(b), "--jobs", jobs]), new)
                         if suffix == ".npz":
                             # the baseline wrote layout 1, this code layout 2 (maps apart, strings coded): what
                             # they hold is compared, read back by this code's reader (which reads both)
@@ -183,14 +183,21 @@ def check(args: argparse.Namespace) -> int:
         return 1 if bad else 0
 
 
+def timed_builds(args: argparse.Namespace, tmp: Path) -> tuple[dict[str, str], dict[str, str], list[str], int]:
+    """What ``speed`` and ``paired`` time: (the baseline's environment, the candidate's, the ``gt build``
+    arguments up to ``--out``, the dataroot's scene count); the dataroot is synthesised under ``tmp``
+    unless --dataroot names one."""
+    old = env_for(extract(args.baseline, tmp / "old"))
+    new = env_for(extract(args.candidate, tmp / "new") if args.candidate else REPO)
+    root = args.dataroot or synth(tmp / "data", args.scenes, 0, (39, 41), min(0.3, 150 / args.scenes))
+    n_scenes = len(json.loads((root / "v1.0-trainval" / "scene.json").read_text()))
+    return old, new, ["--dataroot", str(root), "--split", "all", "--out"], n_scenes
+
+
 def speed(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        old = extract(args.baseline, tmp / "old")
-        new = extract(args.candidate, tmp / "new") if args.candidate else REPO
-        root = args.dataroot or synth(tmp / "data", args.scenes, 0, (39, 41), min(0.3, 150 / args.scenes))
-        cmd = ["--dataroot", str(root), "--split", "all", "--out"]
-        n_scenes = len(json.loads((root / "v1.0-trainval" / "scene.json").read_text()))
+        old, new, cmd, n_scenes = timed_builds(args, tmp)
         loads = [load_avg()]
         kinds = [(f"old{j}", old, j) for j in args.baseline_jobs] + [(f"new{j}", new, j) for j in args.jobs]
         runs: dict[str, list] = {k: [] for k, _, _ in kinds}
@@ -200,7 +207,7 @@ def speed(args: argparse.Namespace) -> int:
                 out = tmp / f"{name}.json"
                 # the baseline's own default when timed with one process (an old commit may lack --jobs)
                 extra = [] if name == "old1" else ["--jobs", str(jobs)]
-                runs[name].append(run(build_cmd(cmd + [str(out)] + extra), env_for(code)))
+                runs[name].append(run(build_cmd(cmd + [str(out)] + extra), code))
                 digests.add(sha256(out))
                 loads.append(load_avg())
         lines = (tmp / f"new{args.jobs[0]}.json").read_text().count("\n") - 1
@@ -234,17 +241,13 @@ def paired(args: argparse.Namespace) -> int:
     core_a, core_b = sorted(os.sched_getaffinity(0))[:2]
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        old = extract(args.baseline, tmp / "old")
-        new = extract(args.candidate, tmp / "new") if args.candidate else REPO
-        root = args.dataroot or synth(tmp / "data", args.scenes, 0, (39, 41), min(0.3, 150 / args.scenes))
-        cmd = ["--dataroot", str(root), "--split", "all", "--out"]
-        n_scenes = len(json.loads((root / "v1.0-trainval" / "scene.json").read_text()))
+        old, new, cmd, n_scenes = timed_builds(args, tmp)
         pairs, digests, loads = [], set(), [load_avg()]
         for i in range(args.repeat):
             cores = (core_a, core_b) if i % 2 == 0 else (core_b, core_a)
             a, b = tmp / "old.json", tmp / "new.json"
-            pairs.append((cores, *run_together([(build_cmd(cmd + [str(a)]), env_for(old), cores[0]),
-                                                (build_cmd(cmd + [str(b)]), env_for(new), cores[1])])))
+            pairs.append((cores, *run_together([(build_cmd(cmd + [str(a)]), old, cores[0]),
+                                                (build_cmd(cmd + [str(b)]), new, cores[1])])))
             digests |= {sha256(a), sha256(b)}
             loads.append(load_avg())
         lines = (tmp / "new.json").read_text().count("\n") - 1

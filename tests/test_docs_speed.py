@@ -45,16 +45,27 @@ def test_speed_table_comes_from_the_script(tmp_path):
     assert shape(out.read_text()) == shape((REPO / TABLES[0]).read_text())
 
 
-def test_gt_build_table_comes_from_the_script(tmp_path):
+@pytest.fixture(scope="module")
+def two_scenes(tmp_path_factory):
+    """A synthetic dataroot of two trainval-like scenes (39-41 keyframes) for the gt build benchmarks' tiny runs."""
+    data = tmp_path_factory.mktemp("gt_build") / "d"
+    subprocess.run([sys.executable, "-m", "vdrive_eval", "synth", "--out", str(data), "--scenes", "2", "--seed", "0",
+                    "--scene-length", "39", "41"], check=True, capture_output=True, cwd=REPO, timeout=600)
+    return data
+
+
+def _cells(text: str) -> list[list[str]]:
+    """The cells of each row of the Markdown table in ``text`` (its head and rule included)."""
+    return [[c.strip() for c in line.split("|")[1:-1]] for line in text.splitlines() if line.startswith("| ")]
+
+
+def test_gt_build_table_comes_from_the_script(tmp_path, two_scenes):
     """A tiny run of benchmarks/gt_build_speed.py (two scenes, the baseline HEAD) writes a table with the
     committed one's rows: the baseline with one and two processes, this checkout with --jobs 1 and 2."""
     if not (REPO / ".git").exists():
         pytest.skip("needs the git history: the baseline is a commit extracted with git archive")
-    data = tmp_path / "d"
-    subprocess.run([sys.executable, "-m", "vdrive_eval", "synth", "--out", str(data), "--scenes", "2", "--seed", "0",
-                    "--scene-length", "39", "41"], check=True, capture_output=True, cwd=REPO, timeout=600)
     out = tmp_path / "gt_build.md"
-    done = subprocess.run([sys.executable, str(REPO / "benchmarks" / "gt_build_speed.py"), "--dataroot", str(data),
+    done = subprocess.run([sys.executable, str(REPO / "benchmarks" / "gt_build_speed.py"), "--dataroot", str(two_scenes),
                            "--baseline", "HEAD", "--baseline-jobs", "1", "2", "--jobs", "1", "2", "--out", str(out)],
                           capture_output=True, text=True, cwd=REPO, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
@@ -68,18 +79,15 @@ def test_gt_build_table_comes_from_the_script(tmp_path):
     assert "The same bytes: yes" in out.read_text()
 
 
-def test_gt_build_profile_comes_from_the_script(tmp_path):
+def test_gt_build_profile_comes_from_the_script(tmp_path, two_scenes):
     """A tiny run of benchmarks/gt_build_profile.py writes the committed table's rows, and its parts add up to
     the whole build (each row rounded to 0.01 ms per sample, the shares to 1 %)."""
-    data = tmp_path / "d"
-    subprocess.run([sys.executable, "-m", "vdrive_eval", "synth", "--out", str(data), "--scenes", "2", "--seed", "0",
-                    "--scene-length", "39", "41"], check=True, capture_output=True, cwd=REPO, timeout=600)
     out = tmp_path / "profile.md"
-    subprocess.run([sys.executable, str(REPO / "benchmarks" / "gt_build_profile.py"), "--dataroot", str(data),
+    subprocess.run([sys.executable, str(REPO / "benchmarks" / "gt_build_profile.py"), "--dataroot", str(two_scenes),
                     "--out", str(out)], check=True, capture_output=True, cwd=REPO, timeout=600)
 
     def rows(text: str) -> list[list[str]]:
-        return [[c.strip() for c in line.split("|")[1:-1]] for line in text.splitlines() if line.startswith("| ")][2:]
+        return _cells(text)[2:]
 
     committed = (REPO / "benchmarks" / "results" / "gt_build_profile.md").read_text()
     assert [r[0] for r in rows(out.read_text())] == [r[0] for r in rows(committed)]
@@ -91,30 +99,24 @@ def test_gt_build_profile_comes_from_the_script(tmp_path):
         assert whole[3] == "100 %"
 
 
-def test_gt_build_pairs_come_from_the_script(tmp_path):
+def test_gt_build_pairs_come_from_the_script(tmp_path, two_scenes):
     """A tiny run of benchmarks/gt_build_speed.py paired (two scenes, the baseline HEAD) writes the committed
     table's columns, one row per pair with the cores swapped; in both, each ratio is its row's CPU after over
     before and the median stated is theirs."""
     if not (REPO / ".git").exists():
         pytest.skip("needs the git history: the baseline is a commit extracted with git archive")
-    data = tmp_path / "d"
-    subprocess.run([sys.executable, "-m", "vdrive_eval", "synth", "--out", str(data), "--scenes", "2", "--seed", "0",
-                    "--scene-length", "39", "41"], check=True, capture_output=True, cwd=REPO, timeout=600)
     out = tmp_path / "pairs.md"
     done = subprocess.run([sys.executable, str(REPO / "benchmarks" / "gt_build_speed.py"), "paired", "--dataroot",
-                           str(data), "--baseline", "HEAD", "--out", str(out)],
+                           str(two_scenes), "--baseline", "HEAD", "--out", str(out)],
                           capture_output=True, text=True, cwd=REPO, timeout=600)
     if done.returncode != 0 and "needs two CPU cores" in done.stderr:
         pytest.skip("paired needs two CPU cores")
     assert done.returncode == 0, done.stderr[-2000:]
 
-    def table(text: str) -> list[list[str]]:
-        return [[c.strip() for c in line.split("|")[1:-1]] for line in text.splitlines() if line.startswith("| ")]
-
     committed = (REPO / "benchmarks" / "results" / "gt_build_paired.md").read_text()
-    assert table(out.read_text())[0] == table(committed)[0]
+    assert _cells(out.read_text())[0] == _cells(committed)[0]
     for text in (out.read_text(), committed):
-        rows = table(text)[2:]
+        rows = _cells(text)[2:]
         assert [r[0] for r in rows] == [str(i) for i in range(1, len(rows) + 1)] and len(rows) >= 2
         assert rows[0][1] == ", ".join(reversed(rows[1][1].split(", ")))  # the cores swapped
         ratios = []
